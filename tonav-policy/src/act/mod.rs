@@ -24,6 +24,7 @@
 
 mod checkpoint;
 mod net;
+mod packed;
 mod team;
 mod winograd;
 
@@ -337,6 +338,12 @@ impl ActPolicy {
     /// # Errors
     /// As [`ActPolicy::load`]; [`ActError::Chunk`] if `step` is not positive.
     pub fn load_with_step(dir: &Path, step: TimeDelta) -> Result<Self, ActError> {
+        Self::load_impl(dir, step, true)
+    }
+
+    /// As [`ActPolicy::load_with_step`]; `pack` false keeps every weight row-major for
+    /// faer (the form used on CPUs without AVX-512F), for tests of that path.
+    fn load_impl(dir: &Path, step: TimeDelta, pack: bool) -> Result<Self, ActError> {
         if !step.is_positive() {
             return Err(ActError::Chunk {
                 message: format!("step {} s is not positive", step.as_secs_f64()),
@@ -358,7 +365,7 @@ impl ActPolicy {
         }
         let mut tensors = TensorFile::read(&model_path)?;
         let threads = std::thread::available_parallelism().map_or(1, usize::from);
-        let net = net::Network::load(&config, &mut tensors, threads.min(2))?;
+        let net = net::Network::load(&config, &mut tensors, threads.min(2), pack)?;
         if let Some(key) = tensors
             .tensors
             .keys()
@@ -580,5 +587,44 @@ impl ActPolicy {
             positions_normalized: &self.net.actions,
             velocity_source: source,
         })
+    }
+}
+
+#[cfg(test)]
+#[path = "../../tests/act_common/mod.rs"]
+mod act_common;
+
+#[cfg(test)]
+mod tests {
+    use super::{ActPolicy, Observation, act_common};
+    use tonav_core::TimeDelta;
+
+    /// The forward with packed weights (where this CPU has AVX-512F) and with every
+    /// product on faer's row-major path give the same chunk: the packed kernel and the
+    /// path other CPUs take agree on a network that uses both.
+    #[test]
+    fn packed_and_row_major_weights_give_the_same_chunk() {
+        let fixture = act_common::FIXTURE;
+        let header = "model.safetensors.header.json";
+        let dir = act_common::checkpoint(fixture, "unit-packed", header, None, |_| {});
+        let r = act_common::reference(fixture);
+        let (state, img) = act_common::observation(&r);
+        let obs = Observation {
+            state: &state,
+            images: &[&img],
+        };
+        let step = TimeDelta::from_nanos(33_333_333);
+        let mut chunks = Vec::new();
+        for pack in [true, false] {
+            let mut policy = ActPolicy::load_impl(&dir, step, pack).unwrap();
+            chunks.push(policy.predict(&obs).unwrap().positions_normalized.to_vec());
+        }
+        let err = chunks[0]
+            .iter()
+            .zip(&chunks[1])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0_f32, f32::max);
+        assert!(err <= 1e-5, "{err}");
+        std::fs::remove_dir_all(dir).unwrap();
     }
 }

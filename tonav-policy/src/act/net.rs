@@ -10,6 +10,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 
 use super::ActError;
 use super::checkpoint::{ActConfig, TensorFile};
+use super::packed::{Epilogue, Weights, WeightsRef};
 use super::team::Team;
 use super::winograd::{self, Winograd};
 
@@ -41,98 +42,10 @@ fn clean_upper() {
     }
 }
 
-/// A split of `0..n` near the middle, on a multiple of 16 (one AVX-512 register of f32).
+/// A split of `0..n` near the middle, on a multiple of 32 (two AVX-512 registers of
+/// f32: one packed weight panel).
 fn split(n: usize) -> usize {
-    ((n / 2 + 8) / 16 * 16).min(n)
-}
-
-/// What is applied to a product's result, elementwise, by the thread that computed it:
-/// `y = act(x + bias[col] + residual[row, col])`.
-#[derive(Clone, Copy)]
-struct Epilogue<'a> {
-    bias: &'a [f32],
-    residual: Option<MatRef<'a, f32>>,
-    relu: bool,
-}
-
-impl<'a> Epilogue<'a> {
-    fn bias(bias: &'a [f32]) -> Self {
-        Self {
-            bias,
-            residual: None,
-            relu: false,
-        }
-    }
-
-    fn split_rows(self, r: usize) -> (Self, Self) {
-        let (a, b) = match self.residual {
-            Some(res) => {
-                let (a, b) = res.split_at_row(r);
-                (Some(a), Some(b))
-            }
-            None => (None, None),
-        };
-        (
-            Self {
-                residual: a,
-                ..self
-            },
-            Self {
-                residual: b,
-                ..self
-            },
-        )
-    }
-
-    fn split_cols(self, c: usize) -> (Self, Self) {
-        let (a, b) = match self.residual {
-            Some(res) => {
-                let (a, b) = res.split_at_col(c);
-                (Some(a), Some(b))
-            }
-            None => (None, None),
-        };
-        let (ba, bb) = self.bias.split_at(c);
-        (
-            Self {
-                bias: ba,
-                residual: a,
-                relu: self.relu,
-            },
-            Self {
-                bias: bb,
-                residual: b,
-                relu: self.relu,
-            },
-        )
-    }
-
-    fn apply(&self, dst: MatMut<'_, f32>) {
-        let Some(mut dst) = dst.try_as_row_major_mut() else {
-            return;
-        };
-        let res = self.residual.and_then(MatRef::try_as_row_major);
-        let relu = self.relu;
-        simd(|| {
-            for i in 0..dst.nrows() {
-                let row = dst.rb_mut().row_mut(i).as_slice_mut();
-                match res {
-                    Some(r) => {
-                        for ((v, b), rr) in row.iter_mut().zip(self.bias).zip(r.row(i).as_slice()) {
-                            let y = *v + b + rr;
-                            *v = if relu { y.max(0.0) } else { y };
-                        }
-                    }
-                    None => {
-                        for (v, b) in row.iter_mut().zip(self.bias) {
-                            let y = *v + b;
-                            *v = if relu { y.max(0.0) } else { y };
-                        }
-                    }
-                }
-            }
-        });
-    }
+    ((n / 2 + 16) / 32 * 32).min(n)
 }
 
 /// `dst = lhs * rhs * alpha` on this thread.
@@ -141,37 +54,29 @@ pub(super) fn matmul(dst: MatMut<'_, f32>, lhs: MatRef<'_, f32>, rhs: MatRef<'_,
     clean_upper();
 }
 
-/// `dst = epilogue(lhs * rhs)` on this thread (`dst` row-major).
-fn gemm_part(dst: MatMut<'_, f32>, lhs: MatRef<'_, f32>, rhs: MatRef<'_, f32>, epi: Epilogue<'_>) {
-    let mut dst = dst;
-    matmul(dst.rb_mut(), lhs, rhs, 1.0);
-    epi.apply(dst);
-}
-
 /// `dst = epilogue(lhs * rhs)`, split between the team's threads along the longer of the
 /// output's dimensions when the product is large enough.
 fn par_gemm(
     team: &mut Team,
     dst: MatMut<'_, f32>,
     lhs: MatRef<'_, f32>,
-    rhs: MatRef<'_, f32>,
+    rhs: WeightsRef<'_>,
     epi: Epilogue<'_>,
 ) {
     let (m, k, n) = (lhs.nrows(), lhs.ncols(), rhs.ncols());
     if team.threads() == 1 || m * k * n < PAR_MIN_MACS {
-        gemm_part(dst, lhs, rhs, epi);
+        rhs.product(dst, lhs, epi);
     } else if m >= n {
         let r = split(m);
         let (d0, d1) = dst.split_at_row_mut(r);
         let (l0, l1) = lhs.split_at_row(r);
         let (e0, e1) = epi.split_rows(r);
-        team.join(|| gemm_part(d0, l0, rhs, e0), || gemm_part(d1, l1, rhs, e1));
+        team.join(|| rhs.product(d0, l0, e0), || rhs.product(d1, l1, e1));
     } else {
-        let c = split(n);
+        let (c, r0, r1) = rhs.split(split(n));
         let (d0, d1) = dst.split_at_col_mut(c);
-        let (r0, r1) = rhs.split_at_col(c);
         let (e0, e1) = epi.split_cols(c);
-        team.join(|| gemm_part(d0, lhs, r0, e0), || gemm_part(d1, lhs, r1, e1));
+        team.join(|| r0.product(d0, lhs, e0), || r1.product(d1, lhs, e1));
     }
 }
 
@@ -223,19 +128,22 @@ struct Conv {
     k: usize,
     stride: usize,
     pad: usize,
-    /// im2col weights (empty when `winograd` is used).
-    w: Vec<f32>,
+    /// im2col weights `[k * k * cin, cout]` (empty when `winograd` is used).
+    w: Weights,
     b: Vec<f32>,
     /// The Winograd F(2x2, 3x3) form of 3x3 stride-1 convolutions.
     winograd: Option<Winograd>,
 }
 
 impl Conv {
+    /// The convolution `conv` with batch norm `bn` folded in, for an input map of
+    /// `in_hw` (which decides the weights' form, see [`Weights::new`]).
     fn load(
         t: &mut TensorFile,
-        conv: &str,
-        bn: &str,
+        (conv, bn): (&str, &str),
         (cout, cin, k, stride, pad): (usize, usize, usize, usize, usize),
+        in_hw: (usize, usize),
+        pack: bool,
     ) -> Result<Self, ActError> {
         let w = t.take(&format!("{conv}.weight"), &[cout, cin, k, k])?;
         let gamma = t.take(&format!("{bn}.weight"), &[cout])?;
@@ -260,19 +168,23 @@ impl Conv {
             }
         }
         let lanes = |c: usize| c.is_multiple_of(winograd::LANES);
-        let winograd =
-            (k == 3 && stride == 1 && pad == 1 && lanes(cin) && lanes(cout)).then(|| {
-                let wg = Winograd::new(&packed, cin, cout);
-                packed = Vec::new();
-                wg
-            });
+        let (h, w) = in_hw;
+        let winograd = (k == 3 && stride == 1 && pad == 1 && lanes(cin) && lanes(cout))
+            .then(|| Winograd::new(&packed, cin, cout, h.div_ceil(2) * w.div_ceil(2), pack));
+        let rows = ((h + 2 * pad - k) / stride + 1) * ((w + 2 * pad - k) / stride + 1);
+        let kk = k * k * cin;
+        let w = if winograd.is_some() {
+            Weights::new(Vec::new(), 0, 0, 0, false)
+        } else {
+            Weights::new(packed, kk, cout, rows, pack)
+        };
         Ok(Self {
             cin,
             cout,
             k,
             stride,
             pad,
-            w: packed,
+            w,
             b,
             winograd,
         })
@@ -331,8 +243,7 @@ impl Conv {
         let kk = self.k * self.k * self.cin;
         simd(|| self.im2col(x, hw, ow, r0, col));
         let lhs = MatRef::from_row_major_slice(col, col.len() / kk, kk);
-        let w = MatRef::from_row_major_slice(&self.w, kk, self.cout);
-        gemm_part(dst, lhs, w, epi);
+        self.w.view().product(dst, lhs, epi);
     }
 
     /// `out = act(conv(x) + b [+ residual])`, NHWC; returns the output size. Large
@@ -362,7 +273,7 @@ impl Conv {
         let col = &mut col[..m * kk];
         let dst = MatMut::from_row_major_slice_mut(&mut out[..m * n], m, n);
         let epi = Epilogue {
-            bias: &self.b,
+            bias: Some(&self.b),
             residual: residual.map(|r| MatRef::from_row_major_slice(&r[..m * n], m, n)),
             relu,
         };
@@ -381,8 +292,7 @@ impl Conv {
                 self.im2col(x, (h, w), ow, at / kk, part);
             });
             let lhs = MatRef::from_row_major_slice(col, m, kk);
-            let wm = MatRef::from_row_major_slice(&self.w, kk, n);
-            par_gemm(team, dst, lhs, wm, epi);
+            par_gemm(team, dst, lhs, self.w.view(), epi);
         }
         (oh, ow)
     }
@@ -401,67 +311,84 @@ struct Backbone {
 }
 
 impl Backbone {
-    fn load(t: &mut TensorFile) -> Result<Self, ActError> {
+    /// The trunk for `(h, w)` images (the size decides each layer's weight form).
+    fn load(t: &mut TensorFile, (h, w): (usize, usize), pack: bool) -> Result<Self, ActError> {
         let p = "model.backbone";
-        let stem = Conv::load(
-            t,
-            &format!("{p}.conv1"),
-            &format!("{p}.bn1"),
-            (64, 3, 7, 2, 3),
-        )?;
+        let (bn1, conv1) = (format!("{p}.bn1"), format!("{p}.conv1"));
+        let stem = Conv::load(t, (&conv1, &bn1), (64, 3, 7, 2, 3), (h, w), pack)?;
+        let mut hw = stem.out_size(h, w);
+        hw = ((hw.0 + 2 - 3) / 2 + 1, (hw.1 + 2 - 3) / 2 + 1);
         let mut blocks = Vec::new();
         let mut cin = 64;
         for (layer, cout) in [(1, 64), (2, 128), (3, 256), (4, 512)] {
             for i in 0..2 {
                 let stride = if layer > 1 && i == 0 { 2 } else { 1 };
                 let b = format!("{p}.layer{layer}.{i}");
-                let conv1 = Conv::load(
-                    t,
-                    &format!("{b}.conv1"),
-                    &format!("{b}.bn1"),
-                    (cout, cin, 3, stride, 1),
-                )?;
-                let conv2 = Conv::load(
-                    t,
-                    &format!("{b}.conv2"),
-                    &format!("{b}.bn2"),
-                    (cout, cout, 3, 1, 1),
-                )?;
+                let (c1, n1) = (format!("{b}.conv1"), format!("{b}.bn1"));
+                let conv1 = Conv::load(t, (&c1, &n1), (cout, cin, 3, stride, 1), hw, pack)?;
+                let mid = conv1.out_size(hw.0, hw.1);
+                let (c2, n2) = (format!("{b}.conv2"), format!("{b}.bn2"));
+                let conv2 = Conv::load(t, (&c2, &n2), (cout, cout, 3, 1, 1), mid, pack)?;
                 let down = if stride == 2 {
-                    Some(Conv::load(
-                        t,
-                        &format!("{b}.downsample.0"),
-                        &format!("{b}.downsample.1"),
-                        (cout, cin, 1, 2, 0),
-                    )?)
+                    let (cd, nd) = (format!("{b}.downsample.0"), format!("{b}.downsample.1"));
+                    Some(Conv::load(t, (&cd, &nd), (cout, cin, 1, 2, 0), hw, pack)?)
                 } else {
                     None
                 };
                 blocks.push(Block { conv1, conv2, down });
                 cin = cout;
+                hw = mid;
             }
         }
         Ok(Self { stem, blocks })
+    }
+
+    /// Size of the layer4 map of an `(h, w)` image.
+    fn feature_hw(&self, h: usize, w: usize) -> (usize, usize) {
+        let mut hw = self.stem.out_size(h, w);
+        hw = ((hw.0 + 2 - 3) / 2 + 1, (hw.1 + 2 - 3) / 2 + 1);
+        for b in &self.blocks {
+            hw = b.conv1.out_size(hw.0, hw.1);
+        }
+        hw
     }
 }
 
 struct Linear {
     /// Transposed: `[n_in, n_out]`.
-    w: Vec<f32>,
+    w: Weights,
     b: Vec<f32>,
     n_in: usize,
     n_out: usize,
 }
 
 impl Linear {
-    fn load(t: &mut TensorFile, name: &str, n_out: usize, n_in: usize) -> Result<Self, ActError> {
+    /// `name.weight` `[n_out, n_in]` and `name.bias`; `rows` as for [`Weights::new`].
+    fn load(
+        t: &mut TensorFile,
+        name: &str,
+        (n_out, n_in): (usize, usize),
+        rows: usize,
+        pack: bool,
+    ) -> Result<Self, ActError> {
         let w = t.take(&format!("{name}.weight"), &[n_out, n_in])?;
-        Ok(Self {
-            w: transposed(&w, n_out, n_in),
-            b: t.take(&format!("{name}.bias"), &[n_out])?,
+        Ok(Self::new(
+            &w,
+            t.take(&format!("{name}.bias"), &[n_out])?,
+            (n_out, n_in),
+            rows,
+            pack,
+        ))
+    }
+
+    /// From a PyTorch weight `[n_out, n_in]` (row-major) and bias.
+    fn new(w: &[f32], b: Vec<f32>, (n_out, n_in): (usize, usize), rows: usize, pack: bool) -> Self {
+        Self {
+            w: Weights::new(transposed(w, n_out, n_in), n_in, n_out, rows, pack),
+            b,
             n_in,
             n_out,
-        })
+        }
     }
 
     /// `out[s, n_out] = act(x[s, n_in] W^T + b)`.
@@ -469,12 +396,11 @@ impl Linear {
         grow(out, s * self.n_out);
         let dst = MatMut::from_row_major_slice_mut(&mut out[..s * self.n_out], s, self.n_out);
         let lhs = MatRef::from_row_major_slice(&x[..s * self.n_in], s, self.n_in);
-        let rhs = MatRef::from_row_major_slice(&self.w, self.n_in, self.n_out);
         let epi = Epilogue {
             relu,
             ..Epilogue::bias(&self.b)
         };
-        par_gemm(team, dst, lhs, rhs, epi);
+        par_gemm(team, dst, lhs, self.w.view(), epi);
     }
 }
 
@@ -520,7 +446,7 @@ impl Norm {
 /// `nn.MultiheadAttention` with packed `in_proj`.
 struct Attention {
     /// `in_proj_weight` transposed: `[d, 3d]`, columns q | k | v.
-    in_w: Vec<f32>,
+    in_w: Weights,
     in_b: Vec<f32>,
     out: Linear,
     d: usize,
@@ -558,12 +484,18 @@ fn attend_heads(
 }
 
 impl Attention {
-    fn load(t: &mut TensorFile, name: &str, d: usize, heads: usize) -> Result<Self, ActError> {
-        let packed = t.take(&format!("{name}.in_proj_weight"), &[3 * d, d])?;
+    fn load(
+        t: &mut TensorFile,
+        name: &str,
+        (d, heads): (usize, usize),
+        rows: usize,
+        pack: bool,
+    ) -> Result<Self, ActError> {
+        let qkv = t.take(&format!("{name}.in_proj_weight"), &[3 * d, d])?;
         Ok(Self {
-            in_w: transposed(&packed, 3 * d, d),
+            in_w: Weights::new(transposed(&qkv, 3 * d, d), d, 3 * d, rows, pack),
             in_b: t.take(&format!("{name}.in_proj_bias"), &[3 * d])?,
-            out: Linear::load(t, &format!("{name}.out_proj"), d, d)?,
+            out: Linear::load(t, &format!("{name}.out_proj"), (d, d), rows, pack)?,
             d,
             heads,
         })
@@ -582,7 +514,7 @@ impl Attention {
         grow(dst, rows * n);
         let out = MatMut::from_row_major_slice_mut(&mut dst[..rows * n], rows, n);
         let lhs = MatRef::from_row_major_slice(&x[..rows * d], rows, d);
-        let w = MatRef::from_row_major_slice(&self.in_w, d, 3 * d).subcols(cols.start, n);
+        let w = self.in_w.view().cols(cols.clone());
         par_gemm(team, out, lhs, w, Epilogue::bias(&self.in_b[cols]));
     }
 
@@ -708,32 +640,39 @@ pub(crate) struct Network {
 impl Network {
     /// The network of `cfg` with the weights taken from `t`, computing on `threads`
     /// threads (see [`Team::new`]).
+    ///
+    /// With `pack`, the weights of the products they dominate are packed for the
+    /// AVX-512 kernel where the CPU has it (see [`Weights::new`]); without, every
+    /// product is faer's.
     pub(crate) fn load(
         cfg: &ActConfig,
         t: &mut TensorFile,
         threads: usize,
+        pack: bool,
     ) -> Result<Self, ActError> {
         let (d, ff, a) = (cfg.dim_model, cfg.dim_feedforward, cfg.action_dim);
-        let backbone = Backbone::load(t)?;
+        let cam = &cfg.cameras[0];
+        let backbone = Backbone::load(t, (cam.height, cam.width), pack)?;
+        let (fh, fw) = backbone.feature_hw(cam.height, cam.width);
+        let (tokens, chunk) = (2 + fh * fw * cfg.cameras.len(), cfg.chunk_size);
         let proj_w = t.take("model.encoder_img_feat_input_proj.weight", &[d, 512, 1, 1])?;
         let proj_b = t.take("model.encoder_img_feat_input_proj.bias", &[d])?;
-        let img_proj = Linear {
-            w: transposed(&proj_w, d, 512),
-            b: proj_b,
-            n_in: 512,
-            n_out: d,
-        };
+        let img_proj = Linear::new(&proj_w, proj_b, (d, 512), fh * fw, pack);
         // Latent input is zeros at inference: its token is the projection's bias.
-        let latent = Linear::load(t, "model.encoder_latent_input_proj", d, cfg.latent_dim)?;
-        let state_proj = Linear::load(t, "model.encoder_robot_state_input_proj", d, cfg.state_dim)?;
+        let latent_in = (d, cfg.latent_dim);
+        let latent = Linear::load(t, "model.encoder_latent_input_proj", latent_in, 1, false)?;
+        let state_in = (d, cfg.state_dim);
+        let state_proj =
+            Linear::load(t, "model.encoder_robot_state_input_proj", state_in, 1, pack)?;
         let pos_1d = t.take("model.encoder_1d_feature_pos_embed.weight", &[2, d])?;
+        let heads = (d, cfg.n_heads);
         let mut encoder = Vec::new();
         for i in 0..cfg.n_encoder_layers {
             let p = format!("model.encoder.layers.{i}");
             encoder.push(EncoderLayer {
-                attn: Attention::load(t, &format!("{p}.self_attn"), d, cfg.n_heads)?,
-                lin1: Linear::load(t, &format!("{p}.linear1"), ff, d)?,
-                lin2: Linear::load(t, &format!("{p}.linear2"), d, ff)?,
+                attn: Attention::load(t, &format!("{p}.self_attn"), heads, tokens, pack)?,
+                lin1: Linear::load(t, &format!("{p}.linear1"), (ff, d), tokens, pack)?,
+                lin2: Linear::load(t, &format!("{p}.linear2"), (d, ff), tokens, pack)?,
                 norm1: Norm::load(t, &format!("{p}.norm1"), d)?,
                 norm2: Norm::load(t, &format!("{p}.norm2"), d)?,
             });
@@ -742,10 +681,16 @@ impl Network {
         for i in 0..cfg.n_decoder_layers {
             let p = format!("model.decoder.layers.{i}");
             decoder.push(DecoderLayer {
-                self_attn: Attention::load(t, &format!("{p}.self_attn"), d, cfg.n_heads)?,
-                cross_attn: Attention::load(t, &format!("{p}.multihead_attn"), d, cfg.n_heads)?,
-                lin1: Linear::load(t, &format!("{p}.linear1"), ff, d)?,
-                lin2: Linear::load(t, &format!("{p}.linear2"), d, ff)?,
+                self_attn: Attention::load(t, &format!("{p}.self_attn"), heads, chunk, pack)?,
+                cross_attn: Attention::load(
+                    t,
+                    &format!("{p}.multihead_attn"),
+                    heads,
+                    tokens,
+                    pack,
+                )?,
+                lin1: Linear::load(t, &format!("{p}.linear1"), (ff, d), chunk, pack)?,
+                lin2: Linear::load(t, &format!("{p}.linear2"), (d, ff), chunk, pack)?,
                 norm1: Norm::load(t, &format!("{p}.norm1"), d)?,
                 norm2: Norm::load(t, &format!("{p}.norm2"), d)?,
                 norm3: Norm::load(t, &format!("{p}.norm3"), d)?,
@@ -753,11 +698,11 @@ impl Network {
         }
         let decoder_norm = Norm::load(t, "model.decoder.norm", d)?;
         let query_pos = t.take("model.decoder_pos_embed.weight", &[cfg.chunk_size, d])?;
-        let action_head = Linear::load(t, "model.action_head", a, d)?;
+        let action_head = Linear::load(t, "model.action_head", (a, d), chunk, pack)?;
         let velocity_head = if t.tensors.contains_key("model.velocity_head.weight")
             || t.tensors.contains_key("model.velocity_head.bias")
         {
-            Some(Linear::load(t, "model.velocity_head", a, d)?)
+            Some(Linear::load(t, "model.velocity_head", (a, d), chunk, pack)?)
         } else {
             None
         };
@@ -823,12 +768,7 @@ impl Network {
     /// Feature-map size of one camera.
     fn feature_hw(&self) -> (usize, usize) {
         let cam = &self.cfg.cameras[0];
-        let mut hw = self.backbone.stem.out_size(cam.height, cam.width);
-        hw = ((hw.0 + 2 - 3) / 2 + 1, (hw.1 + 2 - 3) / 2 + 1);
-        for b in &self.backbone.blocks {
-            hw = b.conv1.out_size(hw.0, hw.1);
-        }
-        hw
+        self.backbone.feature_hw(cam.height, cam.width)
     }
 
     /// Multiply-adds × 2 of one forward.

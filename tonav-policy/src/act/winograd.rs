@@ -8,7 +8,8 @@ use core::ops::Range;
 
 use faer::{MatMut, MatRef};
 
-use super::net::{grow, matmul, simd};
+use super::net::{grow, simd};
+use super::packed::{Epilogue, Weights};
 use super::team::Team;
 
 /// Channels handled together by the transforms (one AVX-512 register of f32).
@@ -29,11 +30,11 @@ fn sub(a: Lanes, b: Lanes) -> Lanes {
     core::array::from_fn(|l| a[l] - b[l])
 }
 
-/// A 3x3 convolution's weights in the Winograd domain: `u[xi][cin][cout]`, `xi = 4a + b`.
+/// A 3x3 convolution's weights in the Winograd domain: `u[xi]` `[cin, cout]`, `xi = 4a + b`.
 pub(super) struct Winograd {
     cin: usize,
     cout: usize,
-    u: Vec<f32>,
+    u: [Weights; 16],
     zeros: Vec<f32>,
 }
 
@@ -45,8 +46,9 @@ fn planes(buf: &mut [f32], plane: usize) -> [&mut [f32]; 16] {
 
 impl Winograd {
     /// From im2col-packed weights `w[(ky * 3 + kx) * cin + c][cout]`; `cin` and `cout`
-    /// must be multiples of [`LANES`].
-    pub(super) fn new(w: &[f32], cin: usize, cout: usize) -> Self {
+    /// must be multiples of [`LANES`]; `tiles` (the 2x2 output tiles of the map it runs
+    /// on) and `pack` as the `rows` and `pack` of [`Weights::new`].
+    pub(super) fn new(w: &[f32], cin: usize, cout: usize, tiles: usize, pack: bool) -> Self {
         const G: [[f64; 3]; 4] = [
             [1.0, 0.0, 0.0],
             [0.5, 0.5, 0.5],
@@ -70,10 +72,14 @@ impl Winograd {
                 }
             }
         }
+        let mut planes = u.chunks_exact(cin * cout);
         Self {
             cin,
             cout,
-            u,
+            u: core::array::from_fn(|_| {
+                let plane = planes.next().unwrap_or_default().to_vec();
+                Weights::new(plane, cin, cout, tiles, pack)
+            }),
             zeros: vec![0.0; cin.max(cout)],
         }
     }
@@ -124,11 +130,10 @@ impl Winograd {
     fn products(&self, v: &[f32], m: &mut [f32], tp: usize, xis: Range<usize>) {
         let (ci, co) = (self.cin, self.cout);
         for (k, xi) in xis.enumerate() {
-            matmul(
+            self.u[xi].view().product(
                 MatMut::from_row_major_slice_mut(&mut m[k * tp * co..(k + 1) * tp * co], tp, co),
                 MatRef::from_row_major_slice(&v[xi * tp * ci..(xi + 1) * tp * ci], tp, ci),
-                MatRef::from_row_major_slice(&self.u[xi * ci * co..(xi + 1) * ci * co], ci, co),
-                1.0,
+                Epilogue::default(),
             );
         }
     }
@@ -356,32 +361,37 @@ mod tests {
         let (ci, co) = (16, 32);
         let wt = values(9 * ci * co, 1);
         let bias = values(co, 2);
-        let wg = Winograd::new(&wt, ci, co);
-        for (h, w) in [(1, 1), (2, 3), (7, 5), (8, 10), (15, 20), (33, 34)] {
-            let x = values(h * w * ci, 3);
-            let res = values(h * w * co, 4);
-            let want = direct(&x, (h, w), &wt, &bias, &res, (ci, co));
-            for threads in [1, 2] {
-                let mut team = Team::new(threads).unwrap();
-                let (mut out, mut v, mut m) = (Vec::new(), Vec::new(), Vec::new());
-                wg.run(
-                    &mut team,
-                    &x,
-                    (h, w),
-                    &mut out,
-                    &mut v,
-                    &mut m,
-                    Some(&res),
-                    &bias,
-                    true,
-                );
-                let err = out
-                    .iter()
-                    .zip(&want)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0_f32, f32::max);
-                assert_eq!(out.len(), want.len());
-                assert!(err < 1e-5, "{h}x{w}, {threads} thread(s): {err}");
+        for pack in [false, true] {
+            let wg = Winograd::new(&wt, ci, co, 0, pack);
+            for (h, w) in [(1, 1), (2, 3), (7, 5), (8, 10), (15, 20), (33, 34)] {
+                let x = values(h * w * ci, 3);
+                let res = values(h * w * co, 4);
+                let want = direct(&x, (h, w), &wt, &bias, &res, (ci, co));
+                for threads in [1, 2] {
+                    let mut team = Team::new(threads).unwrap();
+                    let (mut out, mut v, mut m) = (Vec::new(), Vec::new(), Vec::new());
+                    wg.run(
+                        &mut team,
+                        &x,
+                        (h, w),
+                        &mut out,
+                        &mut v,
+                        &mut m,
+                        Some(&res),
+                        &bias,
+                        true,
+                    );
+                    let err = out
+                        .iter()
+                        .zip(&want)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0_f32, f32::max);
+                    assert_eq!(out.len(), want.len());
+                    assert!(
+                        err < 1e-5,
+                        "{h}x{w}, {threads} thread(s), pack {pack}: {err}"
+                    );
+                }
             }
         }
     }
