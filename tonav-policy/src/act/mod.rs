@@ -23,6 +23,7 @@
 //! or two.
 
 mod checkpoint;
+mod lanes;
 mod net;
 mod packed;
 mod team;

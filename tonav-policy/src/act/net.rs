@@ -10,6 +10,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 
 use super::ActError;
 use super::checkpoint::{ActConfig, TensorFile};
+use super::lanes;
 use super::packed::{Epilogue, Weights, WeightsRef};
 use super::team::Team;
 use super::winograd::{self, Winograd};
@@ -433,8 +434,8 @@ impl Norm {
                     *v += y;
                 }
             }
-            let mean = row.iter().sum::<f32>() / d as f32;
-            let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
+            let mean = lanes::sum_by(row, |v| v) / d as f32;
+            let var = lanes::sum_by(row, |v| (v - mean) * (v - mean)) / d as f32;
             let inv = (var + 1e-5).sqrt().recip();
             for ((v, w), b) in row.iter_mut().zip(&self.w).zip(&self.b) {
                 *v = (*v - mean) * inv * w + b;
@@ -986,13 +987,11 @@ fn add_into(team: &mut Team, dst: &mut Vec<f32>, a: &[f32], b: &[f32]) {
 #[inline(always)]
 fn softmax_rows(scores: &mut [f32], sk: usize) {
     for row in scores.chunks_exact_mut(sk) {
-        let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let mut sum = 0.0;
+        let max = lanes::max(row);
         for v in row.iter_mut() {
-            *v = (*v - max).exp();
-            sum += *v;
+            *v = lanes::exp(*v - max);
         }
-        let inv = sum.recip();
+        let inv = lanes::sum_by(row, |v| v).recip();
         for v in row.iter_mut() {
             *v *= inv;
         }

@@ -1,0 +1,103 @@
+//! Row reductions and `exp` over 16 independent lanes, so the compiler vectorises them:
+//! a plain `iter().sum()` adds one value at a time (floating-point addition is not
+//! reassociated), and `f32::exp` is a scalar library call per value. Both dominated
+//! LayerNorm and softmax in the forward (about 2 ms of it) before this module.
+
+/// Lanes per accumulator (one AVX-512 register of f32).
+const W: usize = 16;
+
+/// `sum(f(v))` over `x`, accumulated in [`W`] lanes.
+#[inline(always)]
+pub(super) fn sum_by(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    let mut acc = [0.0_f32; W];
+    let mut chunks = x.chunks_exact(W);
+    for c in &mut chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += f(v);
+        }
+    }
+    let tail: f32 = chunks.remainder().iter().map(|&v| f(v)).sum();
+    acc.iter().sum::<f32>() + tail
+}
+
+/// The largest value of `x` (`-inf` when empty; NaN values are skipped).
+#[inline(always)]
+pub(super) fn max(x: &[f32]) -> f32 {
+    let mut acc = [f32::NEG_INFINITY; W];
+    let mut chunks = x.chunks_exact(W);
+    for c in &mut chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a = a.max(v);
+        }
+    }
+    let tail = chunks
+        .remainder()
+        .iter()
+        .copied()
+        .fold(f32::NEG_INFINITY, f32::max);
+    acc.iter().copied().fold(tail, f32::max)
+}
+
+/// `e^x` to within 2 ulp for `x` in `[-87, 88]`, 0 below (Cephes' `expf`: `x = n ln 2 +
+/// r`, a degree-5 polynomial for `e^r` on `|r| <= ln 2 / 2`, and `2^n` from the
+/// exponent bits). Branch-free, so loops over it vectorise.
+#[inline(always)]
+pub(super) fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = core::f32::consts::LOG2_E;
+    // ln 2 split so that `n * LN2_HI` is exact.
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    const P: [f32; 6] = [
+        1.987_569_1e-4,
+        1.398_2e-3,
+        8.333_452e-3,
+        4.166_579_6e-2,
+        1.666_666_5e-1,
+        5e-1,
+    ];
+    let xc = x.clamp(-87.0, 88.0);
+    let n = (xc * LOG2E + 0.5).floor();
+    let r = xc - n * LN2_HI - n * LN2_LO;
+    let mut p = P[0];
+    for c in &P[1..] {
+        p = p * r + c;
+    }
+    let e_r = p * r * r + r + 1.0;
+    // 2^n for n in [-126, 127]: the biased exponent alone.
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    if x < -87.0 { 0.0 } else { e_r * scale }
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Within 2 ulp (relative 2.4e-7) of the correctly rounded value.
+        #[test]
+        fn exp_matches_f64(x in -87.0_f32..88.0) {
+            let want = f64::from(x).exp();
+            let got = f64::from(super::exp(x));
+            prop_assert!((got - want).abs() <= 2.4e-7 * want, "{x}: {got} vs {want}");
+        }
+
+        /// Sums and maxima of any length (tails included) equal the plain ones (sums
+        /// to rounding).
+        #[test]
+        fn reductions_match_the_plain_ones(x in proptest::collection::vec(-1e3_f32..1e3, 0..100)) {
+            let want: f64 = x.iter().map(|&v| f64::from(v) * f64::from(v)).sum();
+            let got = f64::from(super::sum_by(&x, |v| v * v));
+            prop_assert!((got - want).abs() <= 1e-5 * want.max(1.0));
+            let m = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            prop_assert_eq!(super::max(&x), m);
+        }
+    }
+
+    #[test]
+    fn exp_edges() {
+        assert_eq!(super::exp(0.0), 1.0);
+        assert_eq!(super::exp(-1e4), 0.0);
+        assert_eq!(super::exp(f32::NEG_INFINITY), 0.0);
+        assert!(super::exp(-87.0) > 0.0);
+    }
+}
