@@ -18,6 +18,8 @@ use super::winograd::{self, Winograd};
 /// Products below this many multiply-adds run on one thread (a fork-join costs a few
 /// microseconds; faer's own threshold, 2^14, goes parallel far too early).
 const PAR_MIN_MACS: usize = 1 << 20;
+/// Size of one block of im2col rows (see `Conv::rows`).
+const IM2COL_BLOCK_BYTES: usize = 192 << 10;
 /// Elementwise passes below this many values run on one thread.
 const PAR_MIN_VALUES: usize = 1 << 15;
 
@@ -229,7 +231,10 @@ impl Conv {
         }
     }
 
-    /// im2col of rows `r0..` into `col`, then their product and epilogue into `dst`.
+    /// Output rows `r0..r0 + dst.nrows()`: im2col and product block by block, each
+    /// block's im2col rows small enough to stay in L2 for its product (the whole
+    /// matrix, 11 MB for the stem, went through memory), with `col` as the block
+    /// buffer.
     #[allow(clippy::too_many_arguments)]
     fn rows(
         &self,
@@ -238,13 +243,20 @@ impl Conv {
         ow: usize,
         r0: usize,
         col: &mut [f32],
-        dst: MatMut<'_, f32>,
+        mut dst: MatMut<'_, f32>,
         epi: Epilogue<'_>,
     ) {
         let kk = self.k * self.k * self.cin;
-        simd(|| self.im2col(x, hw, ow, r0, col));
-        let lhs = MatRef::from_row_major_slice(col, col.len() / kk, kk);
-        self.w.view().product(dst, lhs, epi);
+        let block = (IM2COL_BLOCK_BYTES / (4 * kk)).max(16);
+        let rows = dst.nrows();
+        for b0 in (0..rows).step_by(block) {
+            let n = block.min(rows - b0);
+            let col = &mut col[..n * kk];
+            simd(|| self.im2col(x, hw, ow, r0 + b0, col));
+            let lhs = MatRef::from_row_major_slice(col, n, kk);
+            let out = dst.rb_mut().subrows_mut(b0, n);
+            self.w.view().product(out, lhs, epi.subrows(b0, n));
+        }
     }
 
     /// `out = act(conv(x) + b [+ residual])`, NHWC; returns the output size. Large

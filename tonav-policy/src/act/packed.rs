@@ -58,6 +58,14 @@ impl<'a> Epilogue<'a> {
         }
     }
 
+    /// The epilogue of rows `r0..r0 + n`.
+    pub(super) fn subrows(self, r0: usize, n: usize) -> Self {
+        Self {
+            residual: self.residual.map(|res| res.subrows(r0, n)),
+            ..self
+        }
+    }
+
     pub(super) fn split_rows(self, r: usize) -> (Self, Self) {
         let (a, b) = match self.residual {
             Some(res) => {
