@@ -2,6 +2,47 @@
 //! a plain `iter().sum()` adds one value at a time (floating-point addition is not
 //! reassociated), and `f32::exp` is a scalar library call per value. Both dominated
 //! LayerNorm and softmax in the forward (about 2 ms of it) before this module.
+//!
+//! [`vectorised!`] compiles a function's body for AVX2 + FMA, used when the CPU has
+//! them. The crate is built for the baseline x86-64 target (SSE2: 4 lanes, no FMA, no
+//! rounding instruction), and a closure handed to a `#[target_feature]` function is
+//! not reliably inlined into it (the softmax closure under pulp's `V3::vectorize` was
+//! compiled, and ran, as SSE2 code); the macro's body is an `#[inline(always)]`
+//! function with named arguments, which is.
+#![allow(unsafe_code)]
+
+/// Defines `fn name(args) { body }` that runs `body` compiled for AVX2 + FMA when the
+/// CPU has them and as baseline code otherwise. Arguments are plain `name: Type` (no
+/// generics, no `self`, elided lifetimes only); the function returns `()`.
+macro_rules! vectorised {
+    ($(#[$attr:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $(#[$attr])*
+        $vis fn $name($($arg: $ty),*) {
+            #[inline(always)]
+            fn imp($($arg: $ty),*) $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[allow(unsafe_code)]
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn v3($($arg: $ty),*) {
+                    imp($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the CPU has the features `v3` is compiled for.
+                    #[allow(unsafe_code)]
+                    unsafe {
+                        v3($($arg),*);
+                    }
+                    return;
+                }
+            }
+            imp($($arg),*)
+        }
+    };
+}
+pub(super) use vectorised;
 
 /// Lanes per accumulator (one AVX-512 register of f32).
 const W: usize = 16;
@@ -55,8 +96,11 @@ pub(super) fn exp(x: f32) -> f32 {
         1.666_666_5e-1,
         5e-1,
     ];
+    // Round to nearest by adding and subtracting 1.5 * 2^23 (no `round` instruction
+    // needed: SSE2 has none, so `f32::round` would be a library call per value).
+    const ROUND: f32 = 12_582_912.0;
     let xc = x.clamp(-87.0, 88.0);
-    let n = (xc * LOG2E + 0.5).floor();
+    let n = (xc * LOG2E + ROUND) - ROUND;
     let r = xc - n * LN2_HI - n * LN2_LO;
     let mut p = P[0];
     for c in &P[1..] {
@@ -64,7 +108,11 @@ pub(super) fn exp(x: f32) -> f32 {
     }
     let e_r = p * r * r + r + 1.0;
     // 2^n for n in [-126, 127]: the biased exponent alone.
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    // 2^n from the exponent bits; `n + 127 + ROUND` holds `n + 127` in its low
+    // mantissa bits (integer arithmetic only: `as i32` would be a saturating scalar
+    // conversion).
+    let biased = (n + 127.0 + ROUND).to_bits().wrapping_sub(ROUND.to_bits());
+    let scale = f32::from_bits(biased << 23);
     if x < -87.0 { 0.0 } else { e_r * scale }
 }
 

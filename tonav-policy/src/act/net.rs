@@ -10,7 +10,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 
 use super::ActError;
 use super::checkpoint::{ActConfig, TensorFile};
-use super::lanes;
+use super::lanes::{self, vectorised};
 use super::packed::{Epilogue, Weights, WeightsRef};
 use super::team::Team;
 use super::winograd::{self, Winograd};
@@ -22,18 +22,6 @@ const PAR_MIN_MACS: usize = 1 << 20;
 const IM2COL_BLOCK_BYTES: usize = 192 << 10;
 /// Elementwise passes below this many values run on one thread.
 const PAR_MIN_VALUES: usize = 1 << 15;
-
-/// Runs `f` compiled with AVX2/FMA when the CPU has them (VEX-encoded code, so no
-/// SSE/AVX transition stalls after faer's AVX-512 kernels, which return without
-/// `vzeroupper`), plainly otherwise.
-#[inline(always)]
-pub(crate) fn simd<R>(f: impl FnOnce() -> R) -> R {
-    #[cfg(target_arch = "x86_64")]
-    if let Some(v3) = faer::traits::pulp::x86::V3::try_new() {
-        return v3.vectorize(f);
-    }
-    f()
-}
 
 /// `vzeroupper`: faer's assembly kernels leave the upper halves of the vector registers
 /// dirty, which slows every later SSE-encoded instruction until the next `vzeroupper`.
@@ -94,12 +82,12 @@ fn par_chunks(
 ) {
     let units = data.len() / unit.max(1);
     if team.threads() == 1 || data.len() < PAR_MIN_VALUES || units < 2 {
-        simd(|| f(data, 0));
+        f(data, 0);
         return;
     }
     let at = units / 2 * unit;
     let (a, b) = data.split_at_mut(at);
-    team.join(|| simd(|| f(a, 0)), || simd(|| f(b, at)));
+    team.join(|| f(a, 0), || f(b, at));
 }
 
 /// Makes `buf` at least `n` long. Working buffers only grow: shrinking and growing back
@@ -173,7 +161,7 @@ impl Conv {
         let lanes = |c: usize| c.is_multiple_of(winograd::LANES);
         let (h, w) = in_hw;
         let winograd = (k == 3 && stride == 1 && pad == 1 && lanes(cin) && lanes(cout))
-            .then(|| Winograd::new(&packed, cin, cout, h.div_ceil(2) * w.div_ceil(2), pack));
+            .then(|| Winograd::new(&packed, (cin, cout), (h, w), pack));
         let rows = ((h + 2 * pad - k) / stride + 1) * ((w + 2 * pad - k) / stride + 1);
         let kk = k * k * cin;
         let w = if winograd.is_some() {
@@ -252,7 +240,7 @@ impl Conv {
         for b0 in (0..rows).step_by(block) {
             let n = block.min(rows - b0);
             let col = &mut col[..n * kk];
-            simd(|| self.im2col(x, hw, ow, r0 + b0, col));
+            self.im2col(x, hw, ow, r0 + b0, col);
             let lhs = MatRef::from_row_major_slice(col, n, kk);
             let out = dst.rb_mut().subrows_mut(b0, n);
             self.w.view().product(out, lhs, epi.subrows(b0, n));
@@ -434,26 +422,29 @@ impl Norm {
     fn run(&self, team: &mut Team, x: &mut [f32], add: Option<&[f32]>) {
         let d = self.w.len();
         par_chunks(team, x, d, |rows, at| {
-            self.rows(rows, add.map(|a| &a[at..at + rows.len()]), d);
+            layer_norm_rows(rows, add.map(|a| &a[at..at + rows.len()]), &self.w, &self.b);
         });
     }
+}
 
-    #[inline(always)]
-    fn rows(&self, x: &mut [f32], add: Option<&[f32]>, d: usize) {
-        for (r, row) in x.chunks_exact_mut(d).enumerate() {
-            if let Some(a) = add {
-                for (v, y) in row.iter_mut().zip(&a[r * d..(r + 1) * d]) {
-                    *v += y;
-                }
-            }
-            let mean = lanes::sum_by(row, |v| v) / d as f32;
-            let var = lanes::sum_by(row, |v| (v - mean) * (v - mean)) / d as f32;
-            let inv = (var + 1e-5).sqrt().recip();
-            for ((v, w), b) in row.iter_mut().zip(&self.w).zip(&self.b) {
-                *v = (*v - mean) * inv * w + b;
+vectorised! {
+/// `x = LayerNorm(x + add)` for the rows of `x` (`w.len()` values each).
+fn layer_norm_rows(x: &mut [f32], add: Option<&[f32]>, w: &[f32], b: &[f32]) {
+    let d = w.len();
+    for (r, row) in x.chunks_exact_mut(d).enumerate() {
+        if let Some(a) = add {
+            for (v, y) in row.iter_mut().zip(&a[r * d..(r + 1) * d]) {
+                *v += y;
             }
         }
+        let mean = lanes::sum_by(row, |v| v) / d as f32;
+        let var = lanes::sum_by(row, |v| (v - mean) * (v - mean)) / d as f32;
+        let inv = (var + 1e-5).sqrt().recip();
+        for ((v, w), b) in row.iter_mut().zip(w).zip(b) {
+            *v = (*v - mean) * inv * w + b;
+        }
     }
+}
 }
 
 /// `nn.MultiheadAttention` with packed `in_proj`.
@@ -486,7 +477,7 @@ fn attend_heads(
             k.subcols(h * dh, dh).transpose(),
             scale,
         );
-        simd(|| softmax_rows(scores, sk));
+        softmax_rows(scores, sk);
         matmul(
             ctx.rb_mut().subcols_mut(h * dh, dh),
             MatRef::from_row_major_slice(scores, sq, sk),
@@ -995,8 +986,8 @@ fn add_into(team: &mut Team, dst: &mut Vec<f32>, a: &[f32], b: &[f32]) {
     });
 }
 
+vectorised! {
 /// Row-wise softmax in place.
-#[inline(always)]
 fn softmax_rows(scores: &mut [f32], sk: usize) {
     for row in scores.chunks_exact_mut(sk) {
         let max = lanes::max(row);
@@ -1008,6 +999,7 @@ fn softmax_rows(scores: &mut [f32], sk: usize) {
             *v *= inv;
         }
     }
+}
 }
 
 /// LeRobot `ACTSinusoidalPositionEmbedding2d(d / 2)` as token rows `[h * w, d]`: the y

@@ -26,9 +26,10 @@
 use core::ops::Range;
 
 use faer::reborrow::ReborrowMut;
-use faer::{MatMut, MatRef};
+use faer::{ContiguousFwd, MatMut, MatRef};
 
-use super::net::{matmul, simd};
+use super::lanes::vectorised;
+use super::net::matmul;
 
 /// Columns per packed panel (two AVX-512 registers of f32).
 pub(super) const NR: usize = 32;
@@ -91,26 +92,10 @@ impl<'a> Epilogue<'a> {
         if self.bias.is_none() && self.residual.is_none() && !self.relu {
             return;
         }
-        let Some(mut dst) = dst.try_as_row_major_mut() else {
-            return;
-        };
-        let res = self.residual.and_then(MatRef::try_as_row_major);
-        simd(|| {
-            for i in 0..dst.nrows() {
-                let row = dst.rb_mut().row_mut(i).as_slice_mut();
-                let res_row = res.map(|r| r.row(i).as_slice());
-                for (j, v) in row.iter_mut().enumerate() {
-                    let mut y = *v;
-                    if let Some(b) = self.bias {
-                        y += b[j];
-                    }
-                    if let Some(r) = res_row {
-                        y += r[j];
-                    }
-                    *v = if self.relu { y.max(0.0) } else { y };
-                }
-            }
-        });
+        if let Some(dst) = dst.try_as_row_major_mut() {
+            let res = self.residual.and_then(MatRef::try_as_row_major);
+            epilogue_rows(dst, self.bias, res, self.relu);
+        }
     }
 
     pub(super) fn split_cols(self, c: usize) -> (Self, Self) {
@@ -141,6 +126,32 @@ impl<'a> Epilogue<'a> {
             },
         )
     }
+}
+
+vectorised! {
+/// `dst = act(dst + bias[col] + residual[row, col])`, all row-major.
+fn epilogue_rows(
+    dst: MatMut<'_, f32, usize, usize, isize, ContiguousFwd>,
+    bias: Option<&[f32]>,
+    residual: Option<MatRef<'_, f32, usize, usize, isize, ContiguousFwd>>,
+    relu: bool,
+) {
+    let mut dst = dst;
+    for i in 0..dst.nrows() {
+        let row = dst.rb_mut().row_mut(i).as_slice_mut();
+        let res_row = residual.map(|r| r.row(i).as_slice());
+        for (j, v) in row.iter_mut().enumerate() {
+            let mut y = *v;
+            if let Some(b) = bias {
+                y += b[j];
+            }
+            if let Some(r) = res_row {
+                y += r[j];
+            }
+            *v = if relu { y.max(0.0) } else { y };
+        }
+    }
+}
 }
 
 /// A `[k, n]` weight matrix in [`NR`]-column panels: panel `p` holds columns

@@ -8,7 +8,8 @@ use core::ops::Range;
 
 use faer::{MatMut, MatRef};
 
-use super::net::{grow, simd};
+use super::lanes::vectorised;
+use super::net::grow;
 use super::packed::{Epilogue, Weights};
 use super::team::Team;
 
@@ -17,6 +18,8 @@ pub(super) const LANES: usize = 16;
 /// Tiles from which each thread takes its own tile rows through all three phases;
 /// below, the products are split instead (8 of the 16 per thread).
 const TILE_SPLIT_MIN: usize = 256;
+/// Size of one block of tile rows' transforms (see `Winograd::block_rows`).
+const BLOCK_BYTES: usize = 512 << 10;
 
 type Lanes = [f32; LANES];
 
@@ -46,9 +49,14 @@ fn planes(buf: &mut [f32], plane: usize) -> [&mut [f32]; 16] {
 
 impl Winograd {
     /// From im2col-packed weights `w[(ky * 3 + kx) * cin + c][cout]`; `cin` and `cout`
-    /// must be multiples of [`LANES`]; `tiles` (the 2x2 output tiles of the map it runs
-    /// on) and `pack` as the `rows` and `pack` of [`Weights::new`].
-    pub(super) fn new(w: &[f32], cin: usize, cout: usize, tiles: usize, pack: bool) -> Self {
+    /// must be multiples of [`LANES`]; `(h, w)` is the map it runs on (its tiles per
+    /// product are the `rows` of [`Weights::new`], with `pack`).
+    pub(super) fn new(
+        w: &[f32],
+        (cin, cout): (usize, usize),
+        (h, width): (usize, usize),
+        pack: bool,
+    ) -> Self {
         const G: [[f64; 3]; 4] = [
             [1.0, 0.0, 0.0],
             [0.5, 0.5, 0.5],
@@ -73,19 +81,28 @@ impl Winograd {
             }
         }
         let mut planes = u.chunks_exact(cin * cout);
-        Self {
+        let mut wg = Self {
             cin,
             cout,
-            u: core::array::from_fn(|_| {
-                let plane = planes.next().unwrap_or_default().to_vec();
-                Weights::new(plane, cin, cout, tiles, pack)
-            }),
+            u: core::array::from_fn(|_| Weights::new(Vec::new(), 0, 0, 0, false)),
             zeros: vec![0.0; cin.max(cout)],
-        }
+        };
+        let (th, tw) = (h.div_ceil(2), width.div_ceil(2));
+        let rows = if th * tw >= TILE_SPLIT_MIN {
+            wg.block_rows(tw).min(th) * tw
+        } else {
+            th * tw
+        };
+        wg.u = core::array::from_fn(|_| {
+            let plane = planes.next().unwrap_or_default().to_vec();
+            Weights::new(plane, cin, cout, rows, pack)
+        });
+        wg
     }
 
     /// Input transform of tile rows `tys` of the `(h, w)` map `x` into the 16 planes `v`,
     /// each `[tys.len() * tw][cin]`.
+    #[inline(always)]
     fn input(&self, x: &[f32], (h, w): (usize, usize), tys: Range<usize>, v: [&mut [f32]; 16]) {
         let (ci, tw) = (self.cin, w.div_ceil(2));
         for (row, ty) in tys.enumerate() {
@@ -142,6 +159,7 @@ impl Winograd {
     /// `m`, `[16][tp][cout]`) into output rows `2 * tys.start..` of `out`, which starts
     /// at that row (as does `residual`).
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     fn output(
         &self,
         m: &[f32],
@@ -205,7 +223,14 @@ impl Winograd {
         }
     }
 
-    /// All three phases for tile rows `tys` on this thread.
+    /// Tile rows per block of [`Winograd::part`]: its transformed input and products
+    /// (`16 x (cin + cout)` values per tile) stay in L2 between the three phases.
+    fn block_rows(&self, tw: usize) -> usize {
+        (BLOCK_BYTES / (16 * tw * (self.cin + self.cout) * 4)).max(1)
+    }
+
+    /// All three phases for tile rows `tys` on this thread, block by block; `out` and
+    /// `residual` start at output row `2 * tys.start`.
     #[allow(clippy::too_many_arguments)]
     fn part(
         &self,
@@ -219,12 +244,32 @@ impl Winograd {
         bias: &[f32],
         relu: bool,
     ) {
-        let tp = tys.len() * hw.1.div_ceil(2);
-        let ci = self.cin;
-        simd(|| self.input(x, hw, tys.clone(), planes(&mut v[..16 * tp * ci], tp * ci)));
-        self.products(v, m, tp, 0..16);
-        let base = tys.start;
-        simd(|| self.output(m, tp, base, tys, hw, out, residual, bias, relu));
+        let (ci, co, tw) = (self.cin, self.cout, hw.1.div_ceil(2));
+        let rows = self.block_rows(tw);
+        for b0 in tys.clone().step_by(rows) {
+            let block = b0..(b0 + rows).min(tys.end);
+            let tp = block.len() * tw;
+            let at = 2 * (b0 - tys.start) * hw.1 * co;
+            input(
+                self,
+                x,
+                hw,
+                block.clone(),
+                planes(&mut v[..16 * tp * ci], tp * ci),
+            );
+            self.products(v, m, tp, 0..16);
+            let res = residual.map(|r| &r[at..]);
+            output(
+                self,
+                m,
+                (tp, b0),
+                block,
+                hw,
+                &mut out[at..],
+                res,
+                (bias, relu),
+            );
+        }
     }
 
     /// `out = act(conv3x3(x) + bias [+ residual])`, stride 1, pad 1, NHWC `(h, w)`, with
@@ -279,8 +324,8 @@ impl Winograd {
             let v0 = pairs.each_mut().map(|p| core::mem::take(&mut p.0));
             let v1 = pairs.map(|p| p.1);
             team.join(
-                || simd(|| self.input(x, hw, 0..ty, v0)),
-                || simd(|| self.input(x, hw, ty..th, v1)),
+                || input(self, x, hw, 0..ty, v0),
+                || input(self, x, hw, ty..th, v1),
             );
             let v = &v[..16 * t * ci];
             let (m0, m1) = m[..16 * t * co].split_at_mut(8 * t * co);
@@ -298,11 +343,42 @@ impl Winograd {
                 None => (None, None),
             };
             team.join(
-                || simd(|| self.output(m, t, 0, 0..ty, hw, o0, r0, bias, relu)),
-                || simd(|| self.output(m, t, 0, ty..th, hw, o1, r1, bias, relu)),
+                || output(self, m, (t, 0), 0..ty, hw, o0, r0, (bias, relu)),
+                || output(self, m, (t, 0), ty..th, hw, o1, r1, (bias, relu)),
             );
         }
     }
+}
+
+vectorised! {
+/// [`Winograd::input`], vectorised.
+fn input(
+    wg: &Winograd,
+    x: &[f32],
+    hw: (usize, usize),
+    tys: Range<usize>,
+    v: [&mut [f32]; 16],
+) {
+    wg.input(x, hw, tys, v);
+}
+}
+
+vectorised! {
+/// [`Winograd::output`], vectorised; `(tp, base)` and `(bias, relu)` as there.
+#[allow(clippy::too_many_arguments)]
+fn output(
+    wg: &Winograd,
+    m: &[f32],
+    tp_base: (usize, usize),
+    tys: Range<usize>,
+    hw: (usize, usize),
+    out: &mut [f32],
+    residual: Option<&[f32]>,
+    bias_relu: (&[f32], bool),
+) {
+    let ((tp, base), (bias, relu)) = (tp_base, bias_relu);
+    wg.output(m, tp, base, tys, hw, out, residual, bias, relu);
+}
 }
 
 #[cfg(test)]
@@ -362,7 +438,7 @@ mod tests {
         let wt = values(9 * ci * co, 1);
         let bias = values(co, 2);
         for pack in [false, true] {
-            let wg = Winograd::new(&wt, ci, co, 0, pack);
+            let wg = Winograd::new(&wt, (ci, co), (0, 0), pack);
             for (h, w) in [(1, 1), (2, 3), (7, 5), (8, 10), (15, 20), (33, 34)] {
                 let x = values(h * w * ci, 3);
                 let res = values(h * w * co, 4);
