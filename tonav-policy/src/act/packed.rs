@@ -39,6 +39,9 @@ const MR: usize = 12;
 const ALIGN: usize = 16;
 /// f32 per cache line.
 const LINE: usize = 16;
+/// Rows of the inner dimension per block: one tile's slice of the left-hand side (12 x
+/// 256 values) and of a panel (256 x 32) fit in L1 together.
+const KC: usize = 256;
 
 /// What is applied to each result value by the kernel that computed it:
 /// `y = act(x + bias[col] + residual[row, col])`.
@@ -343,18 +346,26 @@ pub(super) fn gemm(
     let first = rhs.cols.start / NR;
     let panels = n.div_ceil(NR);
     let mr = MR;
-    let tile = |dst: &mut MatMut<'_, f32>, p: usize, r0: usize, prefetch: &[f32]| {
+    let blocks = k.div_ceil(KC).max(1);
+    // Rows `kb * KC..` of panel `p`, and the weights that follow them in memory.
+    let block = |p: usize, kb: usize| {
+        let (k0, kc) = (kb * KC, KC.min(k - kb * KC));
+        &rhs.m.panel(first + p)[k0 * NR..(k0 + kc) * NR]
+    };
+    let tile = |dst: &mut MatMut<'_, f32>, (p, kb): (usize, usize), r0: usize, prefetch: &[f32]| {
         let c0 = p * NR;
         let cols = NR.min(n - c0);
         let rows = mr.min(m - r0);
-        let b = rhs.m.panel(first + p);
+        let (k0, kc) = (kb * KC, KC.min(k - kb * KC));
         let t = Tile {
-            a: lhs.subrows(r0, rows),
-            b,
+            a: lhs.submatrix(r0, k0, rows, kc),
+            b: block(p, kb),
             bias: epi.bias.map(|bias| &bias[c0..c0 + cols]),
             residual: epi.residual.map(|r| r.submatrix(r0, c0, rows, cols)),
             relu: epi.relu,
             prefetch,
+            accumulate: kb > 0,
+            finish: kb + 1 == blocks,
         };
         let out = dst.rb_mut().submatrix_mut(r0, c0, rows, cols);
         #[cfg(target_arch = "x86_64")]
@@ -365,34 +376,43 @@ pub(super) fn gemm(
         #[cfg(not(target_arch = "x86_64"))]
         let _ = (t, out);
     };
-    // The bigger operand is read once: weights panel by panel when they outweigh the
+    // The bigger operand is read once: weights block by block when they outweigh the
     // activations (transformer, deep layers), activation rows otherwise (early convs).
     if k * n >= m * k {
-        // Each tile of a panel also prefetches its share of the next panel into L2, so
+        // Each tile of a block also prefetches its share of the next block into L2, so
         // the weights stream from memory while the arithmetic runs.
         let tiles = m.div_ceil(mr);
-        let lines = k * NR / LINE;
         for p in 0..panels {
-            let next = (p + 1 < panels).then(|| rhs.m.panel(first + p + 1));
-            for t in 0..tiles {
-                let pf = next.map(|b| {
-                    let (l0, l1) = (t * lines / tiles, (t + 1) * lines / tiles);
-                    &b[l0 * LINE..l1 * LINE]
-                });
-                tile(&mut dst, p, t * mr, pf.unwrap_or_default());
+            for kb in 0..blocks {
+                let next = if kb + 1 < blocks {
+                    Some(block(p, kb + 1))
+                } else {
+                    (p + 1 < panels).then(|| block(p + 1, 0))
+                };
+                let lines = next.map_or(0, |b| b.len() / LINE);
+                for t in 0..tiles {
+                    let pf = next.map(|b| {
+                        let (l0, l1) = (t * lines / tiles, (t + 1) * lines / tiles);
+                        &b[l0 * LINE..l1 * LINE]
+                    });
+                    tile(&mut dst, (p, kb), t * mr, pf.unwrap_or_default());
+                }
             }
         }
     } else {
         for r0 in (0..m).step_by(mr) {
             for p in 0..panels {
-                tile(&mut dst, p, r0, &[]);
+                for kb in 0..blocks {
+                    tile(&mut dst, (p, kb), r0, &[]);
+                }
             }
         }
     }
 }
 
-/// One tile's operands: `a` `[rows, k]` row-major, `b` one panel `[k][NR]`, and the
-/// epilogue's parts for the tile's `cols <= NR` output columns.
+/// One tile's operands for one block of the inner dimension: `a` `[rows, kc]`
+/// row-major, `b` those `kc` rows of one panel, and the epilogue's parts for the
+/// tile's `cols <= NR` output columns.
 struct Tile<'a> {
     a: MatRef<'a, f32>,
     b: &'a [f32],
@@ -401,6 +421,10 @@ struct Tile<'a> {
     relu: bool,
     /// Weights to prefetch into L2 while this tile runs (whole cache lines).
     prefetch: &'a [f32],
+    /// Add to the output (the earlier blocks' sum) rather than overwrite it.
+    accumulate: bool,
+    /// The last block: apply the epilogue.
+    finish: bool,
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -412,7 +436,7 @@ mod avx512 {
     };
 
     use faer::MatMut;
-    use faer::reborrow::ReborrowMut;
+    use faer::reborrow::{Reborrow, ReborrowMut};
 
     use super::{LINE, MR, NR, Tile};
 
@@ -458,7 +482,18 @@ mod avx512 {
         let a = t.a.as_ptr();
         let lda = t.a.row_stride();
         let b = t.b.as_ptr();
+        let cols = out.ncols();
+        let masks = [half_mask(cols, 0), half_mask(cols, 16)];
         let mut acc = [[_mm512_setzero_ps(); 2]; R];
+        if t.accumulate {
+            for (r, acc_r) in acc.iter_mut().enumerate() {
+                let row = out.rb().row(r).as_ptr();
+                for (h, (a, &mask)) in acc_r.iter_mut().zip(&masks).enumerate() {
+                    // SAFETY: `mask` selects columns < cols of this row of `out`.
+                    *a = unsafe { load_part(row.add(16 * h), mask) };
+                }
+            }
+        }
         let pf = t.prefetch.as_ptr();
         let pf_lines = t.prefetch.len() / LINE;
         for kk in 0..k {
@@ -479,9 +514,8 @@ mod avx512 {
                 }
             }
         }
-        let cols = out.ncols();
-        let masks = [half_mask(cols, 0), half_mask(cols, 16)];
         let zero = _mm512_setzero_ps();
+        let finish = t.finish;
         let bias = t.bias.map(|b| b.as_ptr());
         for (r, acc_r) in acc.iter().enumerate() {
             let dst = out.rb_mut().row_mut(r).as_ptr_mut();
@@ -494,6 +528,10 @@ mod avx512 {
                 // bias (`cols` long) and of the residual row.
                 unsafe {
                     let mut y = v;
+                    if !finish {
+                        _mm512_mask_storeu_ps(dst.add(16 * h), mask, y);
+                        continue;
+                    }
                     if let Some(bp) = bias {
                         y = _mm512_add_ps(y, load_part(bp.add(16 * h), mask));
                     }
@@ -567,7 +605,8 @@ mod tests {
         #[test]
         fn products_match_the_definition(
             m in 0_usize..30,
-            k in 0_usize..70,
+            // One block of the inner dimension, and several (partial last block).
+            k in prop_oneof![0_usize..70, 250_usize..530],
             n in 1_usize..100,
             first_panel in 0_usize..3,
             with_bias: bool,
