@@ -16,11 +16,14 @@
 //! zero queries plus learned query positions, the decoder's final LayerNorm, then the
 //! heads. It is pure Rust: the convolutions are NHWC GEMMs with frozen batch norm folded
 //! into the weights at load (Winograd F(2x2, 3x3) for the 3x3 stride-1 ones, im2col for
-//! the others); every product is faer's, single-threaded, and the forward splits the
-//! large ones (above 2^20 multiply-adds), the attention heads and the elementwise passes
-//! between the calling thread and one worker thread the policy starts at load
-//! ([`ActPolicy::set_threads`]). After load a forward allocates nothing, on one thread
-//! or two.
+//! the others). On x86-64 CPUs with AVX-512F the weights of every product they
+//! outweigh (the transformer, layers 3–4, the Winograd planes) are packed at load for
+//! an AVX-512 kernel that streams them once with the bias, residual and ReLU fused in;
+//! the other products, and all of them on other CPUs, are faer's, single-threaded. The
+//! forward splits the large products (above 2^20 multiply-adds), the attention heads
+//! and the elementwise passes between the calling thread and one worker thread the
+//! policy starts at load ([`ActPolicy::set_threads`]). After load a forward allocates
+//! nothing, on one thread or two.
 
 mod checkpoint;
 mod lanes;

@@ -1,7 +1,8 @@
 //! The ACT inference forward pass: ResNet-18 trunk in NHWC with frozen batch norm folded
 //! into the convolutions (Winograd for the 3x3 stride-1 ones, im2col GEMMs for the
-//! others), then the post-norm transformer on row-major tokens. Every matrix product is
-//! faer's, single-threaded; the forward splits the large ones (and the attention heads,
+//! others), then the post-norm transformer on row-major tokens. Every matrix product
+//! runs on one thread, through the layer's [`Weights`] (packed for the AVX-512 kernel or
+//! row-major for faer); the forward splits the large ones (and the attention heads,
 //! LayerNorm rows, pooling) between the two threads of its [`Team`], and fuses bias,
 //! residual and ReLU into each thread's part.
 
