@@ -379,19 +379,18 @@ pub(super) fn gemm(
     // The bigger operand is read once: weights block by block when they outweigh the
     // activations (transformer, deep layers), activation rows otherwise (early convs).
     if k * n >= m * k {
-        // Each tile of a block also prefetches its share of the next block into L2, so
-        // the weights stream from memory while the arithmetic runs.
+        // Each tile of a block also prefetches its share of the next `KC * NR` weights
+        // in memory (blocks lie one after another) into L2, so they stream from memory
+        // while the arithmetic runs. (Two or four blocks ahead measured the same.)
         let tiles = m.div_ceil(mr);
+        let data = &rhs.m.buf[rhs.m.offset + first * k * NR..][..panels * k * NR];
         for p in 0..panels {
             for kb in 0..blocks {
-                let next = if kb + 1 < blocks {
-                    Some(block(p, kb + 1))
-                } else {
-                    (p + 1 < panels).then(|| block(p + 1, 0))
-                };
-                let lines = next.map_or(0, |b| b.len() / LINE);
+                let at = (p * k + kb * KC + KC) * NR;
+                let ahead = data.get(at.min(data.len())..(at + KC * NR).min(data.len()));
+                let lines = ahead.map_or(0, |b| b.len() / LINE);
                 for t in 0..tiles {
-                    let pf = next.map(|b| {
+                    let pf = ahead.map(|b| {
                         let (l0, l1) = (t * lines / tiles, (t + 1) * lines / tiles);
                         &b[l0 * LINE..l1 * LINE]
                     });
