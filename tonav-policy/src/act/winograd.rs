@@ -23,14 +23,24 @@ const BLOCK_BYTES: usize = 512 << 10;
 
 type Lanes = [f32; LANES];
 
+// Plain loops, not `core::array::from_fn`: its closures are not always inlined, and an
+// out-of-line call per lane operation made the transforms 3x slower.
 #[inline(always)]
 fn add(a: Lanes, b: Lanes) -> Lanes {
-    core::array::from_fn(|l| a[l] + b[l])
+    let mut r = a;
+    for (x, y) in r.iter_mut().zip(b) {
+        *x += y;
+    }
+    r
 }
 
 #[inline(always)]
 fn sub(a: Lanes, b: Lanes) -> Lanes {
-    core::array::from_fn(|l| a[l] - b[l])
+    let mut r = a;
+    for (x, y) in r.iter_mut().zip(b) {
+        *x -= y;
+    }
+    r
 }
 
 /// A 3x3 convolution's weights in the Winograd domain: `u[xi]` `[cin, cout]`, `xi = 4a + b`.
@@ -108,17 +118,16 @@ impl Winograd {
         for (row, ty) in tys.enumerate() {
             for tx in 0..tw {
                 let tile = (row * tw + tx) * ci;
-                let d: [[&[f32]; 4]; 4] = core::array::from_fn(|i| {
-                    core::array::from_fn(|j| {
-                        let iy = (2 * ty + i).wrapping_sub(1);
+                let mut d: [[&[f32]; 4]; 4] = [[&self.zeros[..ci]; 4]; 4];
+                for (i, d_row) in d.iter_mut().enumerate() {
+                    let iy = (2 * ty + i).wrapping_sub(1);
+                    for (j, px) in d_row.iter_mut().enumerate() {
                         let ix = (2 * tx + j).wrapping_sub(1);
                         if iy < h && ix < w {
-                            &x[(iy * w + ix) * ci..][..ci]
-                        } else {
-                            &self.zeros[..ci]
+                            *px = &x[(iy * w + ix) * ci..][..ci];
                         }
-                    })
-                });
+                    }
+                }
                 for cb in (0..ci).step_by(LANES) {
                     let ld = |i: usize, j: usize| -> Lanes {
                         let mut l = [0.0; LANES];
@@ -126,10 +135,11 @@ impl Winograd {
                         l
                     };
                     // t = B^T d (rows), then V = t B (columns).
-                    let t: [[Lanes; 4]; 4] = core::array::from_fn(|j| {
+                    let mut t = [[[0.0; LANES]; 4]; 4];
+                    for (j, t_j) in t.iter_mut().enumerate() {
                         let (d0, d1, d2, d3) = (ld(0, j), ld(1, j), ld(2, j), ld(3, j));
-                        [sub(d0, d2), add(d1, d2), sub(d2, d1), sub(d1, d3)]
-                    });
+                        *t_j = [sub(d0, d2), add(d1, d2), sub(d2, d1), sub(d1, d3)];
+                    }
                     for i in 0..4 {
                         let (t0, t1, t2, t3) = (t[0][i], t[1][i], t[2][i], t[3][i]);
                         let row = [sub(t0, t2), add(t1, t2), sub(t2, t1), sub(t1, t3)];
@@ -189,7 +199,7 @@ impl Winograd {
                             let (m0, m1, m2, m3) = (ld(j), ld(4 + j), ld(8 + j), ld(12 + j));
                             (add(add(m0, m1), m2), sub(sub(m1, m2), m3))
                         };
-                        let c: [(Lanes, Lanes); 4] = core::array::from_fn(col);
+                        let c = [col(0), col(1), col(2), col(3)];
                         [
                             [c[0].0, c[1].0, c[2].0, c[3].0],
                             [c[0].1, c[1].1, c[2].1, c[3].1],
