@@ -2,10 +2,12 @@
 //! chunk 30, dim 512, FFN 3200, 4 + 1 layers): ms per forward, FLOP count, GFLOP/s.
 //!
 //! The weights are the deterministic fixture weights (rebuilt into a LeRobot checkpoint
-//! directory in the temp dir), the input the fixture's observation. The baseline run in
-//! the same process is the same forward on the calling thread alone
-//! (`ActPolicy::set_threads(1)`), so the printed ratio is the gain from the worker thread;
-//! the PyTorch / ONNX Runtime figures of issue 7 are quoted, not measured here.
+//! directory in the temp dir), the input the fixture's observation. Two baselines run in
+//! the same process: the same forward with every product on faer's row-major path
+//! (`LoadOptions::pack_weights = false`, what CPUs without AVX-512F run), and on the
+//! calling thread alone (`ActPolicy::set_threads(1)`); the printed ratios are the gains
+//! from the packed AVX-512 kernel and from the worker thread. The PyTorch / ONNX Runtime
+//! figures of issue 7 are quoted, not measured here.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, missing_docs)]
 
 #[path = "../tests/act_common/mod.rs"]
@@ -14,7 +16,7 @@ mod act_common;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use tonav_policy::act::{ActPolicy, Observation};
+use tonav_policy::act::{ActPolicy, LoadOptions, Observation};
 
 /// User + system CPU time of this process so far, s (Linux `/proc/self/stat`, in clock
 /// ticks of 1/100 s); `None` elsewhere. Less sensitive than wall time to other
@@ -77,15 +79,26 @@ fn bench(c: &mut Criterion) {
     policy.set_threads(1).unwrap();
     let (ms_1t, best_1t, cpu_1t) = time_ms(&mut policy, &obs, 15);
     policy.set_threads(2).unwrap();
+    let mut options = LoadOptions::default();
+    options.pack_weights = false;
+    let mut faer_only = ActPolicy::load_with(&dir, &options).unwrap();
+    faer_only.set_threads(threads).unwrap();
+    let (ms_faer, best_faer, cpu_faer) = time_ms(&mut faer_only, &obs, 31);
+    drop(faer_only);
     println!(
         "act full-size forward: {:.3} GFLOP; {threads} threads: median {ms:.1} ms of 31 = \
-         {:.1} GFLOP/s, best {best:.1} ms (CPU {} ms/forward); 1 thread (baseline): median \
-         {ms_1t:.1} ms of 15 = {:.1} GFLOP/s, best {best_1t:.1} ms (CPU {} ms/forward); \
+         {:.1} GFLOP/s, best {best:.1} ms (CPU {} ms/forward); baseline faer only, \
+         {threads} threads: median {ms_faer:.1} ms of 31 = {:.1} GFLOP/s, best \
+         {best_faer:.1} ms (CPU {} ms/forward), ratio {:.2}x; baseline 1 thread: median \
+         {ms_1t:.1} ms of 15 = {:.1} GFLOP/s, best {best_1t:.1} ms (CPU {} ms/forward), \
          ratio {:.2}x; loadavg before {load_before}, after {}; \
          issue 7 target 35 ms (ONNX Runtime), PyTorch eager 55-64 ms (quoted)",
         flops * 1e-9,
         flops / ms * 1e-6,
         fmt_ms(cpu),
+        flops / ms_faer * 1e-6,
+        fmt_ms(cpu_faer),
+        ms_faer / ms,
         flops / ms_1t * 1e-6,
         fmt_ms(cpu_1t),
         ms_1t / ms,

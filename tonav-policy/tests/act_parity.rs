@@ -6,7 +6,7 @@
 mod act_common;
 
 use act_common::{FIXTURE, FIXTURE_2CAM, FIXTURE_FULL, checkpoint, flat, observation, reference};
-use tonav_policy::act::{ActError, ActPolicy, Observation, VelocitySource};
+use tonav_policy::act::{ActError, ActPolicy, LoadOptions, Observation, VelocitySource};
 
 fn max_abs(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
@@ -224,9 +224,14 @@ fn full_size_checkpoint_matches_lerobot_within_1e4() {
     );
     let r = reference(FIXTURE_FULL);
     let (state, img) = observation(&r);
-    // Both configurations of the engine: the calling thread with its worker (the
-    // default here), and the calling thread alone.
-    for threads in [2, 1] {
+    // The configurations of the engine: the calling thread with its worker (the
+    // default here), the calling thread alone, and every product on faer's row-major
+    // path (what CPUs without AVX-512F run).
+    let mut options = LoadOptions::default();
+    options.pack_weights = false;
+    let mut unpacked = ActPolicy::load_with(&dir, &options).unwrap();
+    for (threads, packed) in [(2, true), (1, true), (2, false)] {
+        let policy = if packed { &mut policy } else { &mut unpacked };
         policy.set_threads(threads).unwrap();
         let out = policy
             .predict(&Observation {
@@ -240,8 +245,8 @@ fn full_size_checkpoint_matches_lerobot_within_1e4() {
         );
         let err = max_abs(out.positions, &flat(&r["action_chunk"]));
         eprintln!(
-            "full-size parity, {threads} thread(s): max |d| normalised chunk {err_norm:e}, \
-             raw chunk {err:e}"
+            "full-size parity, {threads} thread(s), packed weights {packed}: max |d| \
+             normalised chunk {err_norm:e}, raw chunk {err:e}"
         );
         assert!(err_norm <= 1e-4, "{err_norm}");
         assert!(err <= 1e-4, "{err}");
@@ -331,4 +336,34 @@ fn identity_action_normalisation_passes_the_network_output_through() {
 fn policy_is_send() {
     fn send<T: Send>() {}
     send::<ActPolicy>();
+}
+
+/// The forward with packed weights (where this CPU has AVX-512F) and with every product
+/// on faer's row-major path give the same chunk: on the small fixture the packed kernel
+/// runs the transformer and the deep layers, faer the early ones.
+#[test]
+fn packed_and_row_major_weights_give_the_same_chunk() {
+    let dir = checkpoint(
+        FIXTURE,
+        "packed",
+        "model.safetensors.header.json",
+        None,
+        |_| {},
+    );
+    let r = reference(FIXTURE);
+    let (state, img) = observation(&r);
+    let obs = Observation {
+        state: &state,
+        images: &[&img],
+    };
+    let mut chunks = Vec::new();
+    for pack_weights in [true, false] {
+        let mut options = LoadOptions::default();
+        options.pack_weights = pack_weights;
+        let mut policy = ActPolicy::load_with(&dir, &options).unwrap();
+        chunks.push(policy.predict(&obs).unwrap().positions_normalized.to_vec());
+    }
+    let err = max_abs(&chunks[0], &chunks[1]);
+    assert!(err <= 1e-5, "{err}");
+    std::fs::remove_dir_all(dir).unwrap();
 }

@@ -326,6 +326,29 @@ impl core::fmt::Debug for ActPolicy {
     }
 }
 
+/// How [`ActPolicy::load_with`] builds the policy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub struct LoadOptions {
+    /// Chunk step for finite-difference velocities (no velocity head); default 1/30 s,
+    /// the paper's.
+    pub step: TimeDelta,
+    /// Pack the weights that outweigh their activations for the AVX-512 kernel, where
+    /// the CPU has AVX-512F (default `true`). `false` runs every product through faer
+    /// on row-major weights, as on CPUs without AVX-512F: the same results to rounding,
+    /// slower.
+    pub pack_weights: bool,
+}
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        Self {
+            step: TimeDelta::from_nanos(33_333_333),
+            pack_weights: true,
+        }
+    }
+}
+
 impl ActPolicy {
     /// Loads a LeRobot `pretrained_model/` directory. Finite-difference velocities (no
     /// velocity head) use the paper's chunk step, 1/30 s.
@@ -334,7 +357,7 @@ impl ActPolicy {
     /// [`ActError`] naming the file, key or tensor that is missing, unexpected,
     /// mis-shaped or unsupported.
     pub fn load(dir: &Path) -> Result<Self, ActError> {
-        Self::load_with_step(dir, TimeDelta::from_nanos(33_333_333))
+        Self::load_with(dir, &LoadOptions::default())
     }
 
     /// As [`ActPolicy::load`], with the chunk step used for finite-difference velocities.
@@ -342,12 +365,31 @@ impl ActPolicy {
     /// # Errors
     /// As [`ActPolicy::load`]; [`ActError::Chunk`] if `step` is not positive.
     pub fn load_with_step(dir: &Path, step: TimeDelta) -> Result<Self, ActError> {
-        Self::load_impl(dir, step, true)
+        Self::load_with(
+            dir,
+            &LoadOptions {
+                step,
+                ..LoadOptions::default()
+            },
+        )
     }
 
-    /// As [`ActPolicy::load_with_step`]; `pack` false keeps every weight row-major for
-    /// faer (the form used on CPUs without AVX-512F), for tests of that path.
-    fn load_impl(dir: &Path, step: TimeDelta, pack: bool) -> Result<Self, ActError> {
+    /// As [`ActPolicy::load`], with [`LoadOptions`].
+    ///
+    /// ```no_run
+    /// use tonav_policy::act::{ActPolicy, LoadOptions};
+    ///
+    /// // Every product through faer, as on a CPU without AVX-512F.
+    /// let mut options = LoadOptions::default();
+    /// options.pack_weights = false;
+    /// let policy = ActPolicy::load_with("pretrained_model".as_ref(), &options)?;
+    /// # Ok::<(), tonav_policy::act::ActError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// As [`ActPolicy::load_with_step`].
+    pub fn load_with(dir: &Path, options: &LoadOptions) -> Result<Self, ActError> {
+        let (step, pack) = (options.step, options.pack_weights);
         if !step.is_positive() {
             return Err(ActError::Chunk {
                 message: format!("step {} s is not positive", step.as_secs_f64()),
@@ -591,44 +633,5 @@ impl ActPolicy {
             positions_normalized: &self.net.actions,
             velocity_source: source,
         })
-    }
-}
-
-#[cfg(test)]
-#[path = "../../tests/act_common/mod.rs"]
-mod act_common;
-
-#[cfg(test)]
-mod tests {
-    use super::{ActPolicy, Observation, act_common};
-    use tonav_core::TimeDelta;
-
-    /// The forward with packed weights (where this CPU has AVX-512F) and with every
-    /// product on faer's row-major path give the same chunk: the packed kernel and the
-    /// path other CPUs take agree on a network that uses both.
-    #[test]
-    fn packed_and_row_major_weights_give_the_same_chunk() {
-        let fixture = act_common::FIXTURE;
-        let header = "model.safetensors.header.json";
-        let dir = act_common::checkpoint(fixture, "unit-packed", header, None, |_| {});
-        let r = act_common::reference(fixture);
-        let (state, img) = act_common::observation(&r);
-        let obs = Observation {
-            state: &state,
-            images: &[&img],
-        };
-        let step = TimeDelta::from_nanos(33_333_333);
-        let mut chunks = Vec::new();
-        for pack in [true, false] {
-            let mut policy = ActPolicy::load_impl(&dir, step, pack).unwrap();
-            chunks.push(policy.predict(&obs).unwrap().positions_normalized.to_vec());
-        }
-        let err = chunks[0]
-            .iter()
-            .zip(&chunks[1])
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0_f32, f32::max);
-        assert!(err <= 1e-5, "{err}");
-        std::fs::remove_dir_all(dir).unwrap();
     }
 }
