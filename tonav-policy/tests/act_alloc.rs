@@ -1,16 +1,19 @@
 //! Counts heap allocations of `ActPolicy::predict` after load (buffers are sized at load
 //! by a forward on zeros), on one thread and on two (the policy's own worker thread; the
-//! counting allocator sees every thread of the process).
+//! counting allocator sees every thread of the process), with packed weights and with
+//! every product on faer's row-major path.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod act_common;
 
-use tonav_policy::act::{ActPolicy, Observation};
+use tonav_policy::act::{ActPolicy, LoadOptions, Observation};
 
 /// Allocations of `FORWARDS` forwards after load and one more forward.
-fn allocations(fixture: &str, tag: &str, threads: usize) -> usize {
+fn allocations(fixture: &str, tag: &str, threads: usize, pack_weights: bool) -> usize {
     let dir = act_common::checkpoint(fixture, tag, "model.safetensors.header.json", None, |_| {});
-    let mut policy = ActPolicy::load(&dir).unwrap();
+    let mut options = LoadOptions::default();
+    options.pack_weights = pack_weights;
+    let mut policy = ActPolicy::load_with(&dir, &options).unwrap();
     policy.set_threads(threads).unwrap();
     assert_eq!(policy.threads(), threads);
     let r = act_common::reference(fixture);
@@ -40,15 +43,23 @@ const FORWARDS: usize = 5;
 #[test]
 fn predict_does_not_allocate_after_load_on_one_or_two_threads() {
     let mut counts = Vec::new();
-    for threads in [1, 2] {
+    for (threads, packed) in [(1, true), (2, true), (2, false)] {
         for (fixture, tag) in [
             (act_common::FIXTURE, "alloc-small"),
             (act_common::FIXTURE_FULL, "alloc-full"),
         ] {
-            let n = allocations(fixture, &format!("{tag}-{threads}"), threads);
-            eprintln!("{tag}, {threads} thread(s): {n} allocations in {FORWARDS} forwards");
+            let n = allocations(
+                fixture,
+                &format!("{tag}-{threads}-{packed}"),
+                threads,
+                packed,
+            );
+            eprintln!(
+                "{tag}, {threads} thread(s), packed weights {packed}: {n} allocations in \
+                 {FORWARDS} forwards"
+            );
             counts.push(n);
         }
     }
-    assert_eq!(counts, [0, 0, 0, 0]);
+    assert_eq!(counts, [0; 6]);
 }
