@@ -1,8 +1,15 @@
-//! Winograd F(2x2, 3x3) for the 3x3 stride-1 convolutions of the trunk (NHWC): each
-//! 4x4 input tile becomes 16 transformed values per channel, the convolution becomes 16
-//! products `[tiles, cin] x [cin, cout]` (2.25x fewer multiply-adds than im2col), and
-//! each 2x2 output tile is transformed back with the bias, residual and ReLU fused in.
-//! Transforms of Lavin & Gray (2016): `V = B^T d B`, `U = G g G^T`, `Y = A^T M A`.
+//! Winograd F(m x m, 3x3) for the 3x3 stride-1 convolutions of the trunk (NHWC), with
+//! output tiles of m = 2 or 4 pixels a side: each `(m + 2)^2` input tile becomes that
+//! many transformed values per channel, the convolution becomes `(m + 2)^2` products
+//! `[tiles, cin] x [cin, cout]` (2.25x fewer multiply-adds than im2col for m = 2, 4x
+//! for m = 4), and each output tile is transformed back with the bias, residual and
+//! ReLU fused in. Transforms of Lavin & Gray (2016): `V = B^T d B`, `U = G g G^T`,
+//! `Y = A^T M A`.
+//!
+//! Maps of at least [`F4_MIN_PIXELS`] (layers 1 and 2) use m = 4: their products are
+//! compute-bound, and 1.78x fewer multiply-adds pay for the larger transforms. The
+//! deep layers keep m = 2: their products stream the weights from memory, and m = 4
+//! would make those 2.25x larger (36 instead of 16 planes of `cin x cout`).
 
 use core::ops::Range;
 
@@ -16,10 +23,14 @@ use super::team::Team;
 /// Channels handled together by the transforms (one AVX-512 register of f32).
 pub(super) const LANES: usize = 16;
 /// Tiles from which each thread takes its own tile rows through all three phases;
-/// below, the products are split instead (8 of the 16 per thread).
+/// below, the products are split instead (half of the planes per thread).
 const TILE_SPLIT_MIN: usize = 256;
 /// Size of one block of tile rows' transforms (see `Winograd::block_rows`).
 const BLOCK_BYTES: usize = 512 << 10;
+/// Maps with at least this many pixels use F(4x4, 3x3).
+pub(super) const F4_MIN_PIXELS: usize = 1024;
+/// Planes of the largest tiling, F(4x4, 3x3).
+const MAX_PLANES: usize = 36;
 
 type Lanes = [f32; LANES];
 
@@ -43,108 +54,213 @@ fn sub(a: Lanes, b: Lanes) -> Lanes {
     r
 }
 
-/// A 3x3 convolution's weights in the Winograd domain: `u[xi]` `[cin, cout]`, `xi = 4a + b`.
+/// `a * k + b`, lane by lane.
+#[inline(always)]
+fn mul_add(a: Lanes, k: f32, b: Lanes) -> Lanes {
+    let mut r = b;
+    for (x, y) in r.iter_mut().zip(a) {
+        *x += y * k;
+    }
+    r
+}
+
+/// `B^T d` of F(2x2, 3x3), one column or row of a tile.
+#[inline(always)]
+fn input_2(d: [Lanes; 4]) -> [Lanes; 4] {
+    [
+        sub(d[0], d[2]),
+        add(d[1], d[2]),
+        sub(d[2], d[1]),
+        sub(d[1], d[3]),
+    ]
+}
+
+/// `B^T d` of F(4x4, 3x3).
+#[inline(always)]
+fn input_4(d: [Lanes; 6]) -> [Lanes; 6] {
+    // Shared terms: d4 - 4 d2, d3 - 4 d1, d4 - d2, d3 - d1.
+    let a = mul_add(d[2], -4.0, d[4]);
+    let b = mul_add(d[1], -4.0, d[3]);
+    let c = sub(d[4], d[2]);
+    let e = mul_add(sub(d[3], d[1]), 2.0, [0.0; LANES]);
+    [
+        mul_add(d[0], 4.0, mul_add(d[2], -5.0, d[4])),
+        add(a, b),
+        sub(a, b),
+        add(c, e),
+        sub(c, e),
+        mul_add(d[1], 4.0, mul_add(d[3], -5.0, d[5])),
+    ]
+}
+
+/// `A^T m` of F(2x2, 3x3) (the last two values unused).
+#[inline(always)]
+fn output_2(m: [Lanes; 4]) -> [Lanes; 4] {
+    [
+        add(add(m[0], m[1]), m[2]),
+        sub(sub(m[1], m[2]), m[3]),
+        [0.0; LANES],
+        [0.0; LANES],
+    ]
+}
+
+/// `A^T m` of F(4x4, 3x3) (the last two values unused).
+#[inline(always)]
+fn output_4(m: [Lanes; 6]) -> [Lanes; 6] {
+    let (p1, m1) = (add(m[1], m[2]), sub(m[1], m[2]));
+    let (p3, m3) = (add(m[3], m[4]), sub(m[3], m[4]));
+    [
+        add(add(m[0], p1), p3),
+        mul_add(m3, 2.0, m1),
+        mul_add(p3, 4.0, p1),
+        add(mul_add(m3, 8.0, m1), m[5]),
+        [0.0; LANES],
+        [0.0; LANES],
+    ]
+}
+
+/// A 3x3 convolution's weights in the Winograd domain: `u[xi]` `[cin, cout]` for the
+/// `(m + 2)^2` transform indices `xi = (m + 2) a + b`.
 pub(super) struct Winograd {
     cin: usize,
     cout: usize,
-    u: [Weights; 16],
+    /// Output tile side m (2 or 4).
+    m: usize,
+    u: Vec<Weights>,
     zeros: Vec<f32>,
 }
 
-/// The 16 planes `[rows, width]` of a `[16][rows][width]` buffer.
-fn planes(buf: &mut [f32], plane: usize) -> [&mut [f32]; 16] {
-    let mut it = buf.chunks_exact_mut(plane);
+/// The planes `[rows, width]` of a `[planes][rows][width]` buffer (the entries past its
+/// end are empty).
+fn planes(buf: &mut [f32], plane: usize) -> [&mut [f32]; MAX_PLANES] {
+    let mut it = buf.chunks_exact_mut(plane.max(1));
     core::array::from_fn(|_| it.next().unwrap_or_default())
 }
 
 impl Winograd {
     /// From im2col-packed weights `w[(ky * 3 + kx) * cin + c][cout]`; `cin` and `cout`
-    /// must be multiples of [`LANES`]; `(h, w)` is the map it runs on (its tiles per
-    /// product are the `rows` of [`Weights::new`], with `pack`).
+    /// must be multiples of [`LANES`]; `(h, w)` is the map it runs on (its size picks
+    /// the tiling, and its tiles per product are the `rows` of [`Weights::new`], with
+    /// `pack`).
     pub(super) fn new(
         w: &[f32],
         (cin, cout): (usize, usize),
         (h, width): (usize, usize),
         pack: bool,
     ) -> Self {
-        const G: [[f64; 3]; 4] = [
+        const G2: [[f64; 3]; 4] = [
             [1.0, 0.0, 0.0],
             [0.5, 0.5, 0.5],
             [0.5, -0.5, 0.5],
             [0.0, 0.0, 1.0],
         ];
-        let mut u = vec![0.0; 16 * cin * cout];
+        const G4: [[f64; 3]; 6] = [
+            [1.0 / 4.0, 0.0, 0.0],
+            [-1.0 / 6.0, -1.0 / 6.0, -1.0 / 6.0],
+            [-1.0 / 6.0, 1.0 / 6.0, -1.0 / 6.0],
+            [1.0 / 24.0, 1.0 / 12.0, 1.0 / 6.0],
+            [1.0 / 24.0, -1.0 / 12.0, 1.0 / 6.0],
+            [0.0, 0.0, 1.0],
+        ];
+        let m = if h * width >= F4_MIN_PIXELS { 4 } else { 2 };
+        let g: &[[f64; 3]] = if m == 4 { &G4 } else { &G2 };
+        let alpha = m + 2;
+        let mut u = vec![0.0; alpha * alpha * cin * cout];
         for c in 0..cin {
             for o in 0..cout {
-                let g = |ky: usize, kx: usize| f64::from(w[((ky * 3 + kx) * cin + c) * cout + o]);
-                for a in 0..4 {
-                    for b in 0..4 {
+                let k = |ky: usize, kx: usize| f64::from(w[((ky * 3 + kx) * cin + c) * cout + o]);
+                for a in 0..alpha {
+                    for b in 0..alpha {
                         let mut s = 0.0;
-                        for (i, gi) in G[a].iter().enumerate() {
-                            for (j, gj) in G[b].iter().enumerate() {
-                                s += gi * g(i, j) * gj;
+                        for (i, gi) in g[a].iter().enumerate() {
+                            for (j, gj) in g[b].iter().enumerate() {
+                                s += gi * k(i, j) * gj;
                             }
                         }
-                        u[((a * 4 + b) * cin + c) * cout + o] = s as f32;
+                        u[((a * alpha + b) * cin + c) * cout + o] = s as f32;
                     }
                 }
             }
         }
-        let mut planes = u.chunks_exact(cin * cout);
         let mut wg = Self {
             cin,
             cout,
-            u: core::array::from_fn(|_| Weights::new(Vec::new(), 0, 0, 0, false)),
+            m,
+            u: Vec::new(),
             zeros: vec![0.0; cin.max(cout)],
         };
-        let (th, tw) = (h.div_ceil(2), width.div_ceil(2));
+        let (th, tw) = (h.div_ceil(m), width.div_ceil(m));
         let rows = if th * tw >= TILE_SPLIT_MIN {
             wg.block_rows(tw).min(th) * tw
         } else {
             th * tw
         };
-        wg.u = core::array::from_fn(|_| {
-            let plane = planes.next().unwrap_or_default().to_vec();
-            Weights::new(plane, cin, cout, rows, pack)
-        });
+        wg.u = u
+            .chunks_exact(cin * cout)
+            .map(|plane| Weights::new(plane.to_vec(), cin, cout, rows, pack))
+            .collect();
         wg
     }
 
-    /// Input transform of tile rows `tys` of the `(h, w)` map `x` into the 16 planes `v`,
+    /// Transform indices (planes).
+    fn planes(&self) -> usize {
+        (self.m + 2) * (self.m + 2)
+    }
+
+    /// Input transform of tile rows `tys` of the `(h, w)` map `x` into the planes `v`,
     /// each `[tys.len() * tw][cin]`.
     #[inline(always)]
-    fn input(&self, x: &[f32], (h, w): (usize, usize), tys: Range<usize>, v: [&mut [f32]; 16]) {
-        let (ci, tw) = (self.cin, w.div_ceil(2));
+    fn input(&self, x: &[f32], hw: (usize, usize), tys: Range<usize>, v: [&mut [f32]; MAX_PLANES]) {
+        if self.m == 4 {
+            self.input_tiles::<6>(x, hw, tys, v, input_4);
+        } else {
+            self.input_tiles::<4>(x, hw, tys, v, input_2);
+        }
+    }
+
+    /// [`Winograd::input`] for tiles of `A = m + 2` pixels a side, with the 1D
+    /// transform `bt`.
+    #[inline(always)]
+    fn input_tiles<const A: usize>(
+        &self,
+        x: &[f32],
+        (h, w): (usize, usize),
+        tys: Range<usize>,
+        v: [&mut [f32]; MAX_PLANES],
+        bt: fn([Lanes; A]) -> [Lanes; A],
+    ) {
+        let m = A - 2;
+        let (ci, tw) = (self.cin, w.div_ceil(m));
         for (row, ty) in tys.enumerate() {
             for tx in 0..tw {
                 let tile = (row * tw + tx) * ci;
-                let mut d: [[&[f32]; 4]; 4] = [[&self.zeros[..ci]; 4]; 4];
+                let mut d: [[&[f32]; A]; A] = [[&self.zeros[..ci]; A]; A];
                 for (i, d_row) in d.iter_mut().enumerate() {
-                    let iy = (2 * ty + i).wrapping_sub(1);
+                    let iy = (m * ty + i).wrapping_sub(1);
                     for (j, px) in d_row.iter_mut().enumerate() {
-                        let ix = (2 * tx + j).wrapping_sub(1);
+                        let ix = (m * tx + j).wrapping_sub(1);
                         if iy < h && ix < w {
                             *px = &x[(iy * w + ix) * ci..][..ci];
                         }
                     }
                 }
                 for cb in (0..ci).step_by(LANES) {
-                    let ld = |i: usize, j: usize| -> Lanes {
-                        let mut l = [0.0; LANES];
-                        l.copy_from_slice(&d[i][j][cb..cb + LANES]);
-                        l
-                    };
-                    // t = B^T d (rows), then V = t B (columns).
-                    let mut t = [[[0.0; LANES]; 4]; 4];
+                    // t[j] = B^T d[.][j] (columns), then V[i] = B^T t[.][i] (rows).
+                    let mut t = [[[0.0; LANES]; A]; A];
                     for (j, t_j) in t.iter_mut().enumerate() {
-                        let (d0, d1, d2, d3) = (ld(0, j), ld(1, j), ld(2, j), ld(3, j));
-                        *t_j = [sub(d0, d2), add(d1, d2), sub(d2, d1), sub(d1, d3)];
+                        let mut col = [[0.0; LANES]; A];
+                        for (i, c) in col.iter_mut().enumerate() {
+                            c.copy_from_slice(&d[i][j][cb..cb + LANES]);
+                        }
+                        *t_j = bt(col);
                     }
-                    for i in 0..4 {
-                        let (t0, t1, t2, t3) = (t[0][i], t[1][i], t[2][i], t[3][i]);
-                        let row = [sub(t0, t2), add(t1, t2), sub(t2, t1), sub(t1, t3)];
-                        for (j, val) in row.iter().enumerate() {
-                            v[i * 4 + j][tile + cb..tile + cb + LANES].copy_from_slice(val);
+                    for i in 0..A {
+                        let mut r = [[0.0; LANES]; A];
+                        for (rj, t_col) in r.iter_mut().zip(&t) {
+                            *rj = t_col[i];
+                        }
+                        for (j, val) in bt(r).iter().enumerate() {
+                            v[i * A + j][tile + cb..tile + cb + LANES].copy_from_slice(val);
                         }
                     }
                 }
@@ -166,8 +282,8 @@ impl Winograd {
     }
 
     /// Output transform of tile rows `tys` (tile row `tys.start - base` of the planes of
-    /// `m`, `[16][tp][cout]`) into output rows `2 * tys.start..` of `out`, which starts
-    /// at that row (as does `residual`).
+    /// `m`, `[planes][tp][cout]`) into output rows `m * tys.start..` of `out`, which
+    /// starts at that row (as does `residual`).
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn output(
@@ -176,54 +292,90 @@ impl Winograd {
         tp: usize,
         base: usize,
         tys: Range<usize>,
-        (h, w): (usize, usize),
+        hw: (usize, usize),
         out: &mut [f32],
         residual: Option<&[f32]>,
         bias: &[f32],
         relu: bool,
     ) {
-        let (co, tw) = (self.cout, w.div_ceil(2));
-        let y0 = 2 * tys.start;
+        let planes = Planes { m, tp, base };
+        let dst = Dst {
+            out,
+            residual,
+            bias,
+            relu,
+        };
+        if self.m == 4 {
+            self.output_tiles::<6>(planes, tys, hw, dst, output_4);
+        } else {
+            self.output_tiles::<4>(planes, tys, hw, dst, output_2);
+        }
+    }
+
+    /// [`Winograd::output`] for tiles of `A = m + 2` transformed values a side, with
+    /// the 1D transform `at` (its first m values).
+    #[inline(always)]
+    fn output_tiles<const A: usize>(
+        &self,
+        planes: Planes<'_>,
+        tys: Range<usize>,
+        (h, w): (usize, usize),
+        dst: Dst<'_>,
+        at: fn([Lanes; A]) -> [Lanes; A],
+    ) {
+        let Planes { m: mp, tp, base } = planes;
+        let Dst {
+            out,
+            residual,
+            bias,
+            relu,
+        } = dst;
+        let m = A - 2;
+        let (co, tw) = (self.cout, w.div_ceil(m));
+        let y0 = m * tys.start;
         for ty in tys {
             for tx in 0..tw {
                 let tile = ((ty - base) * tw + tx) * co;
                 for cb in (0..co).step_by(LANES) {
                     let ld = |xi: usize| -> Lanes {
                         let mut l = [0.0; LANES];
-                        l.copy_from_slice(&m[xi * tp * co + tile + cb..][..LANES]);
+                        l.copy_from_slice(&mp[xi * tp * co + tile + cb..][..LANES]);
                         l
                     };
-                    // r = A^T M (rows), then Y = r A (columns).
-                    let r: [[Lanes; 4]; 2] = {
-                        let col = |j: usize| {
-                            let (m0, m1, m2, m3) = (ld(j), ld(4 + j), ld(8 + j), ld(12 + j));
-                            (add(add(m0, m1), m2), sub(sub(m1, m2), m3))
-                        };
-                        let c = [col(0), col(1), col(2), col(3)];
-                        [
-                            [c[0].0, c[1].0, c[2].0, c[3].0],
-                            [c[0].1, c[1].1, c[2].1, c[3].1],
-                        ]
-                    };
+                    // r[j] = A^T M[.][j] (columns), then Y[i] = A^T r[.][i] (rows).
+                    let mut r = [[[0.0; LANES]; A]; A];
+                    for (j, r_j) in r.iter_mut().enumerate() {
+                        let mut col = [[0.0; LANES]; A];
+                        for (i, c) in col.iter_mut().enumerate() {
+                            *c = ld(i * A + j);
+                        }
+                        *r_j = at(col);
+                    }
                     let mut b = [0.0; LANES];
                     b.copy_from_slice(&bias[cb..cb + LANES]);
-                    for (i, ri) in r.iter().enumerate() {
-                        let y = [add(add(ri[0], ri[1]), ri[2]), sub(sub(ri[1], ri[2]), ri[3])];
-                        let oy = 2 * ty + i;
-                        for (j, yj) in y.iter().enumerate() {
-                            let ox = 2 * tx + j;
-                            if oy >= h || ox >= w {
-                                continue;
+                    for i in 0..m {
+                        let oy = m * ty + i;
+                        if oy >= h {
+                            break;
+                        }
+                        let mut row = [[0.0; LANES]; A];
+                        for (rj, r_col) in row.iter_mut().zip(&r) {
+                            *rj = r_col[i];
+                        }
+                        let y = at(row);
+                        for (j, yj) in y.iter().enumerate().take(m) {
+                            let ox = m * tx + j;
+                            if ox >= w {
+                                break;
                             }
                             let at = ((oy - y0) * w + ox) * co + cb;
-                            let dst = &mut out[at..at + LANES];
                             let mut val = add(*yj, b);
                             if let Some(res) = residual {
                                 for (v, rr) in val.iter_mut().zip(&res[at..at + LANES]) {
                                     *v += rr;
                                 }
                             }
-                            for (d, v) in dst.iter_mut().zip(val) {
+                            for (d, v) in out[at..at + LANES].iter_mut().zip(val) {
                                 *d = if relu { v.max(0.0) } else { v };
                             }
                         }
@@ -234,13 +386,13 @@ impl Winograd {
     }
 
     /// Tile rows per block of [`Winograd::part`]: its transformed input and products
-    /// (`16 x (cin + cout)` values per tile) stay in L2 between the three phases.
+    /// (`planes x (cin + cout)` values per tile) stay in L2 between the three phases.
     fn block_rows(&self, tw: usize) -> usize {
-        (BLOCK_BYTES / (16 * tw * (self.cin + self.cout) * 4)).max(1)
+        (BLOCK_BYTES / (self.planes() * tw * (self.cin + self.cout) * 4)).max(1)
     }
 
     /// All three phases for tile rows `tys` on this thread, block by block; `out` and
-    /// `residual` start at output row `2 * tys.start`.
+    /// `residual` start at output row `m * tys.start`.
     #[allow(clippy::too_many_arguments)]
     fn part(
         &self,
@@ -254,20 +406,20 @@ impl Winograd {
         bias: &[f32],
         relu: bool,
     ) {
-        let (ci, co, tw) = (self.cin, self.cout, hw.1.div_ceil(2));
-        let rows = self.block_rows(tw);
+        let (ci, co, tw) = (self.cin, self.cout, hw.1.div_ceil(self.m));
+        let (n, rows) = (self.planes(), self.block_rows(tw));
         for b0 in tys.clone().step_by(rows) {
             let block = b0..(b0 + rows).min(tys.end);
             let tp = block.len() * tw;
-            let at = 2 * (b0 - tys.start) * hw.1 * co;
+            let at = self.m * (b0 - tys.start) * hw.1 * co;
             input(
                 self,
                 x,
                 hw,
                 block.clone(),
-                planes(&mut v[..16 * tp * ci], tp * ci),
+                planes(&mut v[..n * tp * ci], tp * ci),
             );
-            self.products(v, m, tp, 0..16);
+            self.products(v, m, tp, 0..n);
             let res = residual.map(|r| &r[at..]);
             output(
                 self,
@@ -297,67 +449,78 @@ impl Winograd {
         bias: &[f32],
         relu: bool,
     ) {
-        let (ci, co) = (self.cin, self.cout);
-        let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+        let (ci, co, n, tm) = (self.cin, self.cout, self.planes(), self.m);
+        let (th, tw) = (h.div_ceil(tm), w.div_ceil(tm));
         let t = th * tw;
         grow(out, h * w * co);
-        grow(v, 16 * t * ci);
-        grow(m, 16 * t * co);
+        grow(v, n * t * ci);
+        grow(m, n * t * co);
         let out = &mut out[..h * w * co];
         let hw = (h, w);
+        let ty = th / 2;
+        // Where the second thread's output rows start.
+        let out_at = (tm * ty * w * co).min(h * w * co);
+        let (r0, r1) = match residual {
+            Some(r) => {
+                let (a, b) = r[..h * w * co].split_at(out_at);
+                (Some(a), Some(b))
+            }
+            None => (None, None),
+        };
         if team.threads() == 1 {
             self.part(x, hw, 0..th, v, m, out, residual, bias, relu);
         } else if t >= TILE_SPLIT_MIN {
             // Each thread: its own tile rows, all three phases.
-            let ty = th / 2;
-            let (v0, v1) = v.split_at_mut(16 * ty * tw * ci);
-            let (m0, m1) = m.split_at_mut(16 * ty * tw * co);
-            let (o0, o1) = out.split_at_mut(2 * ty * w * co);
-            let (r0, r1) = match residual {
-                Some(r) => {
-                    let (a, b) = r[..h * w * co].split_at(2 * ty * w * co);
-                    (Some(a), Some(b))
-                }
-                None => (None, None),
-            };
+            let (v0, v1) = v.split_at_mut(n * ty * tw * ci);
+            let (m0, m1) = m.split_at_mut(n * ty * tw * co);
+            let (o0, o1) = out.split_at_mut(out_at);
             team.join(
                 || self.part(x, hw, 0..ty, v0, m0, o0, r0, bias, relu),
                 || self.part(x, hw, ty..th, v1, m1, o1, r1, bias, relu),
             );
         } else {
             // Few tiles: the input and output transforms split by tile rows, the
-            // products by transform index (8 each, so each thread reads half the
+            // products by transform index (half each, so each thread reads half the
             // weights).
-            let ty = th / 2;
-            let mut pairs =
-                planes(&mut v[..16 * t * ci], t * ci).map(|p| p.split_at_mut(ty * tw * ci));
+            let mut pairs = planes(&mut v[..n * t * ci], t * ci)
+                .map(|p| p.split_at_mut(p.len().min(ty * tw * ci)));
             let v0 = pairs.each_mut().map(|p| core::mem::take(&mut p.0));
             let v1 = pairs.map(|p| p.1);
             team.join(
                 || input(self, x, hw, 0..ty, v0),
                 || input(self, x, hw, ty..th, v1),
             );
-            let v = &v[..16 * t * ci];
-            let (m0, m1) = m[..16 * t * co].split_at_mut(8 * t * co);
+            let v = &v[..n * t * ci];
+            let (m0, m1) = m[..n * t * co].split_at_mut(n / 2 * t * co);
             team.join(
-                || self.products(v, m0, t, 0..8),
-                || self.products(v, m1, t, 8..16),
+                || self.products(v, m0, t, 0..n / 2),
+                || self.products(v, m1, t, n / 2..n),
             );
-            let m = &m[..16 * t * co];
-            let (o0, o1) = out.split_at_mut(2 * ty * w * co);
-            let (r0, r1) = match residual {
-                Some(r) => {
-                    let (a, b) = r[..h * w * co].split_at(2 * ty * w * co);
-                    (Some(a), Some(b))
-                }
-                None => (None, None),
-            };
+            let m = &m[..n * t * co];
+            let (o0, o1) = out.split_at_mut(out_at);
             team.join(
                 || output(self, m, (t, 0), 0..ty, hw, o0, r0, (bias, relu)),
                 || output(self, m, (t, 0), ty..th, hw, o1, r1, (bias, relu)),
             );
         }
     }
+}
+
+/// The transformed products a tile-row range reads: `m` `[planes][tp][cout]`, whose
+/// first tile row is `base`.
+#[derive(Clone, Copy)]
+struct Planes<'a> {
+    m: &'a [f32],
+    tp: usize,
+    base: usize,
+}
+
+/// Where an output transform writes, and what it fuses in.
+struct Dst<'a> {
+    out: &'a mut [f32],
+    residual: Option<&'a [f32]>,
+    bias: &'a [f32],
+    relu: bool,
 }
 
 vectorised! {
@@ -367,7 +530,7 @@ fn input(
     x: &[f32],
     hw: (usize, usize),
     tys: Range<usize>,
-    v: [&mut [f32]; 16],
+    v: [&mut [f32]; MAX_PLANES],
 ) {
     wg.input(x, hw, tys, v);
 }
@@ -447,8 +610,16 @@ mod tests {
         let (ci, co) = (16, 32);
         let wt = values(9 * ci * co, 1);
         let bias = values(co, 2);
-        for pack in [false, true] {
-            let wg = Winograd::new(&wt, (ci, co), (0, 0), pack);
+        let mut worst = [0.0_f32; 2];
+        // (0, 0) picks F(2x2, 3x3), (64, 64) F(4x4, 3x3); either runs on any map.
+        for (pack, picks) in [
+            (false, (0, 0)),
+            (true, (0, 0)),
+            (false, (64, 64)),
+            (true, (64, 64)),
+        ] {
+            let wg = Winograd::new(&wt, (ci, co), picks, pack);
+            assert_eq!(wg.m, if picks.0 == 0 { 2 } else { 4 });
             for (h, w) in [(1, 1), (2, 3), (7, 5), (8, 10), (15, 20), (33, 34)] {
                 let x = values(h * w * ci, 3);
                 let res = values(h * w * co, 4);
@@ -473,12 +644,18 @@ mod tests {
                         .map(|(a, b)| (a - b).abs())
                         .fold(0.0_f32, f32::max);
                     assert_eq!(out.len(), want.len());
+                    // F(4x4, 3x3)'s transforms have larger coefficients (up to 8 and
+                    // 1/24), so its f32 rounding error is a few times F(2x2)'s.
+                    let tol = if wg.m == 2 { 1e-5 } else { 4e-5 };
                     assert!(
-                        err < 1e-5,
-                        "{h}x{w}, {threads} thread(s), pack {pack}: {err}"
+                        err < tol,
+                        "{h}x{w}, {threads} thread(s), pack {pack}, m {}: {err}",
+                        wg.m
                     );
+                    worst[wg.m / 4] = worst[wg.m / 4].max(err);
                 }
             }
         }
+        eprintln!("worst |error|: F(2x2) {}, F(4x4) {}", worst[0], worst[1]);
     }
 }
