@@ -15,8 +15,8 @@
 //! encoder layers with positions added to queries and keys only, one decoder pass over
 //! zero queries plus learned query positions, the decoder's final LayerNorm, then the
 //! heads. It is pure Rust: the convolutions are NHWC GEMMs with frozen batch norm folded
-//! into the weights at load (Winograd F(2x2, 3x3) for the 3x3 stride-1 ones, im2col for
-//! the others). On x86-64 CPUs with AVX-512F the weights of every product they
+//! into the weights at load (Winograd F(4x4, 3x3) for the 3x3 stride-1 ones of layers
+//! 1–2, F(2x2, 3x3) for those of layers 3–4, im2col for the others). On x86-64 CPUs with AVX-512F the weights of every product they
 //! outweigh (the transformer, layers 3–4, the Winograd planes) are packed at load for
 //! an AVX-512 kernel that streams them once with the bias, residual and ReLU fused in;
 //! the other products, and all of them on other CPUs, are faer's, single-threaded. The

@@ -123,7 +123,7 @@ struct Conv {
     /// im2col weights `[k * k * cin, cout]` (empty when `winograd` is used).
     w: Weights,
     b: Vec<f32>,
-    /// The Winograd F(2x2, 3x3) form of 3x3 stride-1 convolutions.
+    /// The Winograd form of 3x3 stride-1 convolutions.
     winograd: Option<Winograd>,
 }
 
