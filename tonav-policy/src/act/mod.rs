@@ -30,6 +30,8 @@ mod lanes;
 mod net;
 mod packed;
 mod team;
+#[cfg(test)]
+mod test_values;
 mod winograd;
 
 use std::path::{Path, PathBuf};

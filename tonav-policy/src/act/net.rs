@@ -62,12 +62,12 @@ fn par_gemm(
         let r = split(m);
         let (d0, d1) = dst.split_at_row_mut(r);
         let (l0, l1) = lhs.split_at_row(r);
-        let (e0, e1) = epi.split_rows(r);
+        let (e0, e1) = epi.split_rows(r, m);
         team.join(|| rhs.product(d0, l0, e0), || rhs.product(d1, l1, e1));
     } else {
         let (c, r0, r1) = rhs.split(split(n));
         let (d0, d1) = dst.split_at_col_mut(c);
-        let (e0, e1) = epi.split_cols(c);
+        let (e0, e1) = epi.split_cols(c, n);
         team.join(|| r0.product(d0, lhs, e0), || r1.product(d1, lhs, e1));
     }
 }
@@ -284,7 +284,7 @@ impl Conv {
             let r = split(m);
             let (c0, c1) = col.split_at_mut(r * kk);
             let (d0, d1) = dst.split_at_row_mut(r);
-            let (e0, e1) = epi.split_rows(r);
+            let (e0, e1) = epi.split_rows(r, m);
             team.join(
                 || self.rows(x, (h, w), ow, 0, c0, d0, e0),
                 || self.rows(x, (h, w), ow, r, c1, d1, e1),

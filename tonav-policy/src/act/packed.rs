@@ -70,24 +70,23 @@ impl<'a> Epilogue<'a> {
         }
     }
 
-    pub(super) fn split_rows(self, r: usize) -> (Self, Self) {
-        let (a, b) = match self.residual {
-            Some(res) => {
-                let (a, b) = res.split_at_row(r);
-                (Some(a), Some(b))
-            }
-            None => (None, None),
-        };
-        (
-            Self {
-                residual: a,
-                ..self
-            },
-            Self {
-                residual: b,
-                ..self
-            },
-        )
+    /// The epilogue of columns `c0..c0 + n`.
+    pub(super) fn subcols(self, c0: usize, n: usize) -> Self {
+        Self {
+            bias: self.bias.map(|b| &b[c0..c0 + n]),
+            residual: self.residual.map(|res| res.subcols(c0, n)),
+            relu: self.relu,
+        }
+    }
+
+    /// The epilogues of rows `..r` and `r..rows`.
+    pub(super) fn split_rows(self, r: usize, rows: usize) -> (Self, Self) {
+        (self.subrows(0, r), self.subrows(r, rows - r))
+    }
+
+    /// The epilogues of columns `..c` and `c..cols`.
+    pub(super) fn split_cols(self, c: usize, cols: usize) -> (Self, Self) {
+        (self.subcols(0, c), self.subcols(c, cols - c))
     }
 
     /// Applies the epilogue in place to a computed product (row-major `dst`).
@@ -99,35 +98,6 @@ impl<'a> Epilogue<'a> {
             let res = self.residual.and_then(MatRef::try_as_row_major);
             epilogue_rows(dst, self.bias, res, self.relu);
         }
-    }
-
-    pub(super) fn split_cols(self, c: usize) -> (Self, Self) {
-        let (ra, rb) = match self.residual {
-            Some(res) => {
-                let (a, b) = res.split_at_col(c);
-                (Some(a), Some(b))
-            }
-            None => (None, None),
-        };
-        let (ba, bb) = match self.bias {
-            Some(b) => {
-                let (x, y) = b.split_at(c);
-                (Some(x), Some(y))
-            }
-            None => (None, None),
-        };
-        (
-            Self {
-                bias: ba,
-                residual: ra,
-                relu: self.relu,
-            },
-            Self {
-                bias: bb,
-                residual: rb,
-                relu: self.relu,
-            },
-        )
     }
 }
 
@@ -357,12 +327,13 @@ pub(super) fn gemm(
         let cols = NR.min(n - c0);
         let rows = mr.min(m - r0);
         let (k0, kc) = (kb * KC, KC.min(k - kb * KC));
+        let e = epi.subrows(r0, rows).subcols(c0, cols);
         let t = Tile {
             a: lhs.submatrix(r0, k0, rows, kc),
             b: block(p, kb),
-            bias: epi.bias.map(|bias| &bias[c0..c0 + cols]),
-            residual: epi.residual.map(|r| r.submatrix(r0, c0, rows, cols)),
-            relu: epi.relu,
+            bias: e.bias,
+            residual: e.residual,
+            relu: e.relu,
             prefetch,
             accumulate: kb > 0,
             finish: kb + 1 == blocks,
@@ -559,16 +530,7 @@ mod tests {
     use proptest::prelude::*;
 
     use super::{Epilogue, NR, Weights, avx512};
-
-    fn values(n: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                (s >> 8) as f32 / (1 << 24) as f32 - 0.5
-            })
-            .collect()
-    }
+    use crate::act::test_values::values;
 
     /// `act(a w[:, cols] + bias + residual)` by the definition, in f64.
     #[allow(clippy::too_many_arguments)]

@@ -558,16 +558,7 @@ fn output(
 mod tests {
     use super::Winograd;
     use crate::act::team::Team;
-
-    fn values(n: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                (s >> 8) as f32 / (1 << 24) as f32 - 0.5
-            })
-            .collect()
-    }
+    use crate::act::test_values::values;
 
     /// The 3x3 stride-1 pad-1 convolution by definition, NHWC, im2col-packed weights.
     #[allow(clippy::too_many_arguments)]
