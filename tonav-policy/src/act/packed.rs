@@ -89,13 +89,14 @@ impl<'a> Epilogue<'a> {
         (self.subcols(0, c), self.subcols(c, cols - c))
     }
 
-    /// Applies the epilogue in place to a computed product (row-major `dst`).
+    /// Applies the epilogue in place to a computed product (`dst` and the residual
+    /// row-major: [`WeightsRef::product`] checks).
     fn apply(&self, dst: MatMut<'_, f32>) {
         if self.bias.is_none() && self.residual.is_none() && !self.relu {
             return;
         }
+        let res = self.residual.and_then(MatRef::try_as_row_major);
         if let Some(dst) = dst.try_as_row_major_mut() {
-            let res = self.residual.and_then(MatRef::try_as_row_major);
             epilogue_rows(dst, self.bias, res, self.relu);
         }
     }
@@ -257,8 +258,39 @@ impl WeightsRef<'_> {
         (at, self.cols(0..at), self.cols(at..self.ncols()))
     }
 
-    /// `dst = epilogue(lhs * self)` on this thread (`dst` and `lhs` row-major).
+    /// `dst = epilogue(lhs * self)` on this thread.
+    ///
+    /// # Panics
+    /// Unless `lhs` has as many columns as `self` has rows, `dst` (and the residual) is
+    /// the product's shape, all three are row-major (column stride 1) and the bias
+    /// covers every column.
     pub(super) fn product(&self, dst: MatMut<'_, f32>, lhs: MatRef<'_, f32>, epi: Epilogue<'_>) {
+        let (m, n) = (lhs.nrows(), self.ncols());
+        let k = match self {
+            Self::RowMajor(w) => w.nrows(),
+            Self::Packed(p) => p.m.k,
+        };
+        assert!(
+            lhs.ncols() == k && dst.nrows() == m && dst.ncols() == n,
+            "product shapes: [{m}, {}] x [{k}, {n}] into [{}, {}]",
+            lhs.ncols(),
+            dst.nrows(),
+            dst.ncols()
+        );
+        let row_major =
+            |rows: usize, cols: usize, col_stride: isize| rows == 0 || cols == 0 || col_stride == 1;
+        assert!(row_major(m, k, lhs.col_stride()), "lhs must be row-major");
+        assert!(row_major(m, n, dst.col_stride()), "dst must be row-major");
+        if let Some(b) = epi.bias {
+            assert!(b.len() >= n, "bias of {} for {n} columns", b.len());
+        }
+        if let Some(r) = epi.residual {
+            assert!(r.nrows() == m && r.ncols() == n, "residual shape");
+            assert!(
+                row_major(m, n, r.col_stride()),
+                "residual must be row-major"
+            );
+        }
         match self {
             Self::RowMajor(w) => {
                 let mut dst = dst;
@@ -270,46 +302,15 @@ impl WeightsRef<'_> {
     }
 }
 
-/// `dst = epilogue(lhs * rhs)` with the AVX-512 kernel; `lhs` and `dst` row-major
-/// (column stride 1), `lhs` as many columns as `rhs` has rows, `dst` the product's
-/// shape.
+/// `dst = epilogue(lhs * rhs)` with the AVX-512 kernel, for operands that
+/// [`WeightsRef::product`] has checked.
 ///
 /// # Panics
-/// On mismatched shapes or strides, and when the CPU lacks AVX-512F (a `Packed` matrix
-/// only exists where [`avx512`] is true).
-pub(super) fn gemm(
-    mut dst: MatMut<'_, f32>,
-    lhs: MatRef<'_, f32>,
-    rhs: &Packed<'_>,
-    epi: Epilogue<'_>,
-) {
+/// When the CPU lacks AVX-512F (a `Packed` matrix only exists where [`avx512`] is
+/// true).
+fn gemm(mut dst: MatMut<'_, f32>, lhs: MatRef<'_, f32>, rhs: &Packed<'_>, epi: Epilogue<'_>) {
     assert!(avx512(), "packed products need AVX-512F");
     let (m, k, n) = (lhs.nrows(), rhs.m.k, rhs.ncols());
-    assert!(
-        lhs.ncols() == k && dst.nrows() == m && dst.ncols() == n,
-        "product shapes: [{m}, {}] x [{k}, {n}] into [{}, {}]",
-        lhs.ncols(),
-        dst.nrows(),
-        dst.ncols()
-    );
-    assert!(
-        m == 0 || k == 0 || lhs.col_stride() == 1,
-        "lhs must be row-major"
-    );
-    assert!(
-        m == 0 || n == 0 || dst.col_stride() == 1,
-        "dst must be row-major"
-    );
-    if let Some(b) = epi.bias {
-        assert!(b.len() >= n, "bias of {} for {n} columns", b.len());
-    }
-    if let Some(r) = epi.residual {
-        assert!(r.nrows() == m && r.ncols() == n, "residual shape");
-        assert!(
-            m == 0 || n == 0 || r.col_stride() == 1,
-            "residual must be row-major"
-        );
-    }
     if m == 0 || n == 0 {
         return;
     }
