@@ -449,13 +449,51 @@ fn layer_norm_rows(x: &mut [f32], add: Option<&[f32]>, w: &[f32], b: &[f32]) {
 }
 
 /// `nn.MultiheadAttention` with packed `in_proj`.
+///
+/// The positions ACT adds to queries and keys (not values) are constant, so they are
+/// folded through the projection at load: `(x + pos) W + b = x W + (pos W + b)`. A
+/// forward then projects the plain rows `x` and adds a precomputed `[rows, cols]`
+/// matrix in the product's epilogue: self-attention is one product for q, k and v,
+/// cross-attention one for q and one for k and v.
 struct Attention {
     /// `in_proj_weight` transposed: `[d, 3d]`, columns q | k | v.
     in_w: Weights,
-    in_b: Vec<f32>,
+    /// Self-attention: `[rows, 3d]`, `pos W + b` for q and k, `b` for v. Cross-attention:
+    /// `[sq, d]` for q.
+    q_add: Vec<f32>,
+    /// Cross-attention: `[sk, 2d]`, `k_pos W + b` for k, `b` for v (empty otherwise).
+    kv_add: Vec<f32>,
     out: Linear,
     d: usize,
     heads: usize,
+}
+
+/// `pos[rows, d] W[:, cols] + b[cols]`, or `b[cols]` on every row when `pos` is `None`,
+/// as a row-major `[rows, cols.len()]` matrix (`w` row-major `[d, 3d]`).
+fn folded(
+    w: &[f32],
+    b: &[f32],
+    pos: Option<&[f32]>,
+    (rows, d): (usize, usize),
+    cols: core::ops::Range<usize>,
+) -> Vec<f32> {
+    let n = cols.len();
+    let mut out: Vec<f32> = (0..rows)
+        .flat_map(|_| b[cols.clone()].iter().copied())
+        .collect();
+    if let Some(pos) = pos {
+        let mut pw = vec![0.0; rows * n];
+        matmul(
+            MatMut::from_row_major_slice_mut(&mut pw, rows, n),
+            MatRef::from_row_major_slice(&pos[..rows * d], rows, d),
+            MatRef::from_row_major_slice(w, d, 3 * d).subcols(cols.start, n),
+            1.0,
+        );
+        for (o, p) in out.iter_mut().zip(&pw) {
+            *o += p;
+        }
+    }
+    out
 }
 
 /// Scaled dot-product attention of the heads in `q`, `k`, `v` (`[sq | sk, heads * dh]`
@@ -489,91 +527,149 @@ fn attend_heads(
 }
 
 impl Attention {
+    /// `name` (`nn.MultiheadAttention`) with the positions folded in: `q_pos`
+    /// `[sq, d]` for the queries; self-attention when `kv` is `None` (keys = queries),
+    /// cross-attention otherwise, with `kv = (k_pos, sk)` for the keys.
     fn load(
         t: &mut TensorFile,
         name: &str,
         (d, heads): (usize, usize),
-        rows: usize,
+        (q_pos, sq): (&[f32], usize),
+        kv: Option<(&[f32], usize)>,
         pack: bool,
     ) -> Result<Self, ActError> {
-        let qkv = t.take(&format!("{name}.in_proj_weight"), &[3 * d, d])?;
+        let w = transposed(
+            &t.take(&format!("{name}.in_proj_weight"), &[3 * d, d])?,
+            3 * d,
+            d,
+        );
+        let b = t.take(&format!("{name}.in_proj_bias"), &[3 * d])?;
+        let (q_add, kv_add) = match kv {
+            None => {
+                let qk = folded(&w, &b, Some(q_pos), (sq, d), 0..2 * d);
+                let v = folded(&w, &b, None, (sq, d), 2 * d..3 * d);
+                let rows = qk.chunks_exact(2 * d).zip(v.chunks_exact(d));
+                (
+                    rows.flat_map(|(a, b)| a.iter().chain(b).copied()).collect(),
+                    Vec::new(),
+                )
+            }
+            Some((k_pos, sk)) => {
+                let k = folded(&w, &b, Some(k_pos), (sk, d), d..2 * d);
+                let v = folded(&w, &b, None, (sk, d), 2 * d..3 * d);
+                let rows = k.chunks_exact(d).zip(v.chunks_exact(d));
+                (
+                    folded(&w, &b, Some(q_pos), (sq, d), 0..d),
+                    rows.flat_map(|(a, b)| a.iter().chain(b).copied()).collect(),
+                )
+            }
+        };
+        let rows = kv.map_or(sq, |(_, sk)| sk);
         Ok(Self {
-            in_w: Weights::new(transposed(&qkv, 3 * d, d), d, 3 * d, rows, pack),
-            in_b: t.take(&format!("{name}.in_proj_bias"), &[3 * d])?,
-            out: Linear::load(t, &format!("{name}.out_proj"), (d, d), rows, pack)?,
+            in_w: Weights::new(w, d, 3 * d, rows, pack),
+            q_add,
+            kv_add,
+            out: Linear::load(t, &format!("{name}.out_proj"), (d, d), sq, pack)?,
             d,
             heads,
         })
     }
 
-    /// `dst[rows, cols.len()] = x W[:, cols] + b[cols]`.
+    /// `dst[rows, n] = x W[:, cols] + add` (`add` `[rows, n]`).
     fn project(
         &self,
         team: &mut Team,
-        x: &[f32],
-        rows: usize,
+        (x, rows): (&[f32], usize),
         cols: core::ops::Range<usize>,
+        add: &[f32],
         dst: &mut Vec<f32>,
     ) {
         let (d, n) = (self.d, cols.len());
         grow(dst, rows * n);
         let out = MatMut::from_row_major_slice_mut(&mut dst[..rows * n], rows, n);
         let lhs = MatRef::from_row_major_slice(&x[..rows * d], rows, d);
-        let w = self.in_w.view().cols(cols.clone());
-        par_gemm(team, out, lhs, w, Epilogue::bias(&self.in_b[cols]));
+        let epi = Epilogue {
+            residual: Some(MatRef::from_row_major_slice(&add[..rows * n], rows, n)),
+            ..Epilogue::default()
+        };
+        par_gemm(team, out, lhs, self.in_w.view().cols(cols), epi);
     }
 
-    /// `out[sq, d] = MHA(q_in, k_in, v_in)`; `q_in` and `k_in` are the same rows when
-    /// `k_in` is `None` (self-attention: one product for both projections).
-    #[allow(clippy::too_many_arguments)]
-    fn run(
+    /// `out[rows, d] = MHA(x + pos, x + pos, x)` for the `rows` rows of `x` (the
+    /// positions given at load).
+    fn run_self(
         &self,
         team: &mut Team,
-        q_in: &[f32],
-        sq: usize,
-        k_in: Option<&[f32]>,
-        v_in: &[f32],
-        sk: usize,
+        x: &[f32],
+        rows: usize,
         s: &mut Scratch,
         out: &mut Vec<f32>,
     ) {
+        let d = self.d;
+        self.project(team, (x, rows), 0..3 * d, &self.q_add, &mut s.q);
+        let qkv = MatRef::from_row_major_slice(&s.q[..rows * 3 * d], rows, 3 * d);
+        let (q, k, v) = (qkv.subcols(0, d), qkv.subcols(d, d), qkv.subcols(2 * d, d));
+        self.attend(
+            team,
+            (q, k, v),
+            (&mut s.scores, &mut s.scores_worker, &mut s.ctx),
+            out,
+        );
+    }
+
+    /// `out[sq, d] = MHA(x + q_pos, mem + k_pos, mem)` (the positions given at load).
+    #[allow(clippy::too_many_arguments)]
+    fn run_cross(
+        &self,
+        team: &mut Team,
+        (x, sq): (&[f32], usize),
+        (mem, sk): (&[f32], usize),
+        s: &mut Scratch,
+        out: &mut Vec<f32>,
+    ) {
+        let d = self.d;
+        self.project(team, (x, sq), 0..d, &self.q_add, &mut s.q);
+        self.project(team, (mem, sk), d..3 * d, &self.kv_add, &mut s.k);
+        let q = MatRef::from_row_major_slice(&s.q[..sq * d], sq, d);
+        let kv = MatRef::from_row_major_slice(&s.k[..sk * 2 * d], sk, 2 * d);
+        let (k, v) = (kv.subcols(0, d), kv.subcols(d, d));
+        self.attend(
+            team,
+            (q, k, v),
+            (&mut s.scores, &mut s.scores_worker, &mut s.ctx),
+            out,
+        );
+    }
+
+    /// The heads' attention of the projected `q`, `k`, `v`, then the output projection
+    /// into `out`, with score buffers for each thread and the context buffer.
+    fn attend(
+        &self,
+        team: &mut Team,
+        (q, k, v): (MatRef<'_, f32>, MatRef<'_, f32>, MatRef<'_, f32>),
+        (scores, scores_worker, ctx_buf): (&mut Vec<f32>, &mut Vec<f32>, &mut Vec<f32>),
+        out: &mut Vec<f32>,
+    ) {
         let (d, dh) = (self.d, self.d / self.heads);
-        let (q, k) = match k_in {
-            None => {
-                self.project(team, q_in, sq, 0..2 * d, &mut s.q);
-                let qk = MatRef::from_row_major_slice(&s.q[..sq * 2 * d], sq, 2 * d);
-                (qk.subcols(0, d), qk.subcols(d, d))
-            }
-            Some(k_in) => {
-                self.project(team, q_in, sq, 0..d, &mut s.q);
-                self.project(team, k_in, sk, d..2 * d, &mut s.k);
-                (
-                    MatRef::from_row_major_slice(&s.q[..sq * d], sq, d),
-                    MatRef::from_row_major_slice(&s.k[..sk * d], sk, d),
-                )
-            }
-        };
-        self.project(team, v_in, sk, 2 * d..3 * d, &mut s.v);
-        let v = MatRef::from_row_major_slice(&s.v[..sk * d], sk, d);
-        grow(&mut s.scores, sq * sk);
-        grow(&mut s.scores_worker, sq * sk);
-        grow(&mut s.ctx, sq * d);
-        let ctx = MatMut::from_row_major_slice_mut(&mut s.ctx[..sq * d], sq, d);
+        let (sq, sk) = (q.nrows(), k.nrows());
+        grow(scores, sq * sk);
+        grow(scores_worker, sq * sk);
+        grow(ctx_buf, sq * d);
+        let ctx = MatMut::from_row_major_slice_mut(&mut ctx_buf[..sq * d], sq, d);
         if team.threads() > 1 && self.heads > 1 && sq * sk * d >= PAR_MIN_MACS / 2 {
             let c = self.heads / 2 * dh;
             let (c0, c1) = ctx.split_at_col_mut(c);
             let (q0, q1) = q.split_at_col(c);
             let (k0, k1) = k.split_at_col(c);
             let (v0, v1) = v.split_at_col(c);
-            let (sc0, sc1) = (&mut s.scores, &mut s.scores_worker);
             team.join(
-                || attend_heads(q0, k0, v0, dh, c0, sc0),
-                || attend_heads(q1, k1, v1, dh, c1, sc1),
+                || attend_heads(q0, k0, v0, dh, c0, scores),
+                || attend_heads(q1, k1, v1, dh, c1, scores_worker),
             );
         } else {
-            attend_heads(q, k, v, dh, ctx, &mut s.scores);
+            attend_heads(q, k, v, dh, ctx, scores);
         }
-        self.out.run(team, &s.ctx, sq, out, false);
+        self.out.run(team, ctx_buf, sq, out, false);
     }
 }
 
@@ -600,7 +696,6 @@ struct DecoderLayer {
 struct Scratch {
     q: Vec<f32>,
     k: Vec<f32>,
-    v: Vec<f32>,
     scores: Vec<f32>,
     scores_worker: Vec<f32>,
     ctx: Vec<f32>,
@@ -608,8 +703,6 @@ struct Scratch {
     b: Vec<f32>,
     col: Vec<f32>,
     wino_m: Vec<f32>,
-    qk: Vec<f32>,
-    kpos: Vec<f32>,
     ff: Vec<f32>,
 }
 
@@ -621,16 +714,12 @@ pub(crate) struct Network {
     img_proj: Linear,
     latent_token: Vec<f32>,
     state_proj: Linear,
-    pos_1d: Vec<f32>,
     encoder: Vec<EncoderLayer>,
     decoder: Vec<DecoderLayer>,
     decoder_norm: Norm,
-    query_pos: Vec<f32>,
     action_head: Linear,
     velocity_head: Option<Linear>,
     scratch: Scratch,
-    /// Positional embedding of the encoder tokens (constant: computed at load).
-    pos: Vec<f32>,
     memory: Vec<f32>,
     tgt: Vec<f32>,
     /// Outputs, normalised, `[chunk][action]`.
@@ -670,12 +759,21 @@ impl Network {
         let state_proj =
             Linear::load(t, "model.encoder_robot_state_input_proj", state_in, 1, pack)?;
         let pos_1d = t.take("model.encoder_1d_feature_pos_embed.weight", &[2, d])?;
+        let pos = encoder_pos(&pos_1d, cfg.cameras.len(), (fh, fw), d);
+        let query_pos = t.take("model.decoder_pos_embed.weight", &[chunk, d])?;
         let heads = (d, cfg.n_heads);
         let mut encoder = Vec::new();
         for i in 0..cfg.n_encoder_layers {
             let p = format!("model.encoder.layers.{i}");
             encoder.push(EncoderLayer {
-                attn: Attention::load(t, &format!("{p}.self_attn"), heads, tokens, pack)?,
+                attn: Attention::load(
+                    t,
+                    &format!("{p}.self_attn"),
+                    heads,
+                    (&pos, tokens),
+                    None,
+                    pack,
+                )?,
                 lin1: Linear::load(t, &format!("{p}.linear1"), (ff, d), tokens, pack)?,
                 lin2: Linear::load(t, &format!("{p}.linear2"), (d, ff), tokens, pack)?,
                 norm1: Norm::load(t, &format!("{p}.norm1"), d)?,
@@ -686,12 +784,20 @@ impl Network {
         for i in 0..cfg.n_decoder_layers {
             let p = format!("model.decoder.layers.{i}");
             decoder.push(DecoderLayer {
-                self_attn: Attention::load(t, &format!("{p}.self_attn"), heads, chunk, pack)?,
+                self_attn: Attention::load(
+                    t,
+                    &format!("{p}.self_attn"),
+                    heads,
+                    (&query_pos, chunk),
+                    None,
+                    pack,
+                )?,
                 cross_attn: Attention::load(
                     t,
                     &format!("{p}.multihead_attn"),
                     heads,
-                    tokens,
+                    (&query_pos, chunk),
+                    Some((&pos, tokens)),
                     pack,
                 )?,
                 lin1: Linear::load(t, &format!("{p}.linear1"), (ff, d), chunk, pack)?,
@@ -702,7 +808,6 @@ impl Network {
             });
         }
         let decoder_norm = Norm::load(t, "model.decoder.norm", d)?;
-        let query_pos = t.take("model.decoder_pos_embed.weight", &[cfg.chunk_size, d])?;
         let action_head = Linear::load(t, "model.action_head", (a, d), chunk, pack)?;
         let velocity_head = if t.tensors.contains_key("model.velocity_head.weight")
             || t.tensors.contains_key("model.velocity_head.bias")
@@ -711,22 +816,19 @@ impl Network {
         } else {
             None
         };
-        let mut net = Self {
+        Ok(Self {
             cfg: cfg.clone(),
             team: Team::new(threads).map_err(thread_error)?,
             backbone,
             img_proj,
             latent_token: latent.b,
             state_proj,
-            pos_1d,
             encoder,
             decoder,
             decoder_norm,
-            query_pos,
             action_head,
             velocity_head,
             scratch: Scratch::default(),
-            pos: Vec::new(),
             memory: Vec::new(),
             tgt: Vec::new(),
             actions: Vec::new(),
@@ -735,9 +837,7 @@ impl Network {
             feat_b: Vec::new(),
             feat_c: Vec::new(),
             nhwc: Vec::new(),
-        };
-        net.pos = net.encoder_pos();
-        Ok(net)
+        })
     }
 
     /// Replaces the compute team by one of `threads` threads.
@@ -749,21 +849,6 @@ impl Network {
     /// Threads the forward runs on.
     pub(crate) fn threads(&self) -> usize {
         self.team.threads()
-    }
-
-    /// Positional embedding of the encoder tokens `[2 + cameras * h * w, d]`: the learned
-    /// 1D rows of the latent and state tokens, then the 2D sine embedding per camera.
-    fn encoder_pos(&self) -> Vec<f32> {
-        let d = self.cfg.dim_model;
-        let (fh, fw) = self.feature_hw();
-        let n_img = fh * fw;
-        let mut pos = vec![0.0; (2 + n_img * self.cfg.cameras.len()) * d];
-        pos[..2 * d].copy_from_slice(&self.pos_1d);
-        for cam in 0..self.cfg.cameras.len() {
-            let base = (2 + cam * n_img) * d;
-            sine_2d(&mut pos[base..base + n_img * d], fh, fw, d);
-        }
-        pos
     }
 
     pub(crate) fn has_velocity_head(&self) -> bool {
@@ -836,13 +921,8 @@ impl Network {
         let s = &mut self.scratch;
         // Encoder.
         for layer in &self.encoder {
-            add_into(team, &mut s.qk, &self.memory, &self.pos);
-            let qk = std::mem::take(&mut s.qk);
             let mut out = std::mem::take(&mut s.b);
-            layer
-                .attn
-                .run(team, &qk, s_len, None, &self.memory, s_len, s, &mut out);
-            s.qk = qk;
+            layer.attn.run_self(team, &self.memory, s_len, s, &mut out);
             layer.norm1.run(team, &mut self.memory, Some(&out));
             layer.lin1.run(team, &self.memory, s_len, &mut s.ff, true);
             layer.lin2.run(team, &s.ff, s_len, &mut out, false);
@@ -853,26 +933,18 @@ impl Network {
         let c = self.cfg.chunk_size;
         self.tgt.clear();
         self.tgt.resize(c * d, 0.0);
-        add_into(team, &mut s.kpos, &self.memory, &self.pos);
         for layer in &self.decoder {
             let mut out = std::mem::take(&mut s.b);
-            let mut qk = std::mem::take(&mut s.qk);
-            add_into(team, &mut qk, &self.tgt, &self.query_pos);
-            layer
-                .self_attn
-                .run(team, &qk, c, None, &self.tgt, c, s, &mut out);
+            layer.self_attn.run_self(team, &self.tgt, c, s, &mut out);
             layer.norm1.run(team, &mut self.tgt, Some(&out));
-            add_into(team, &mut qk, &self.tgt, &self.query_pos);
-            let kpos = std::mem::take(&mut s.kpos);
+            let mem = (self.memory.as_slice(), s_len);
             layer
                 .cross_attn
-                .run(team, &qk, c, Some(&kpos), &self.memory, s_len, s, &mut out);
+                .run_cross(team, (&self.tgt, c), mem, s, &mut out);
             layer.norm2.run(team, &mut self.tgt, Some(&out));
             layer.lin1.run(team, &self.tgt, c, &mut s.ff, true);
             layer.lin2.run(team, &s.ff, c, &mut out, false);
             layer.norm3.run(team, &mut self.tgt, Some(&out));
-            s.qk = qk;
-            s.kpos = kpos;
             s.b = out;
         }
         self.decoder_norm.run(team, &mut self.tgt, None);
@@ -971,20 +1043,24 @@ impl Network {
     }
 }
 
+/// Positional embedding of the encoder tokens `[2 + cameras * h * w, d]`: the learned 1D
+/// rows `pos_1d` of the latent and state tokens, then the 2D sine embedding of each
+/// camera's `(h, w)` feature map.
+fn encoder_pos(pos_1d: &[f32], cameras: usize, (fh, fw): (usize, usize), d: usize) -> Vec<f32> {
+    let n_img = fh * fw;
+    let mut pos = vec![0.0; (2 + n_img * cameras) * d];
+    pos[..2 * d].copy_from_slice(pos_1d);
+    for cam in 0..cameras {
+        let base = (2 + cam * n_img) * d;
+        sine_2d(&mut pos[base..base + n_img * d], fh, fw, d);
+    }
+    pos
+}
+
 fn thread_error(e: std::io::Error) -> ActError {
     ActError::Thread {
         message: e.to_string(),
     }
-}
-
-/// `dst = a + b` elementwise (resizing `dst`).
-fn add_into(team: &mut Team, dst: &mut Vec<f32>, a: &[f32], b: &[f32]) {
-    dst.resize(a.len(), 0.0);
-    par_chunks(team, dst, 1, |part, at| {
-        for ((d, x), y) in part.iter_mut().zip(&a[at..]).zip(&b[at..]) {
-            *d = x + y;
-        }
-    });
 }
 
 vectorised! {
