@@ -618,7 +618,6 @@ impl Attention {
     }
 
     /// `out[sq, d] = MHA(x + q_pos, mem + k_pos, mem)` (the positions given at load).
-    #[allow(clippy::too_many_arguments)]
     fn run_cross(
         &self,
         team: &mut Team,

@@ -534,7 +534,6 @@ mod tests {
     use crate::act::test_values::values;
 
     /// `act(a w[:, cols] + bias + residual)` by the definition, in f64.
-    #[allow(clippy::too_many_arguments)]
     fn reference(
         a: &[f32],
         w: &[f32],

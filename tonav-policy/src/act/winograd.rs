@@ -561,7 +561,6 @@ mod tests {
     use crate::act::test_values::values;
 
     /// The 3x3 stride-1 pad-1 convolution by definition, NHWC, im2col-packed weights.
-    #[allow(clippy::too_many_arguments)]
     fn direct(
         x: &[f32],
         (h, w): (usize, usize),
