@@ -3,18 +3,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test helpers may panic
 
-use std::path::Path;
+mod common;
 
-use tonav::hw::sim::Scenario;
+use common::scenario;
 use tonav::mission::ablation::{AblationCondition, AblationVariant, run_cell};
 use tonav::mission::{MissionConfig, MissionReport};
-
-fn scenario(file: &str) -> Scenario {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tonav-hw/scenarios")
-        .join(file);
-    Scenario::from_file(&path).unwrap()
-}
 
 fn run(
     file: &str,

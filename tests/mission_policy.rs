@@ -11,13 +11,16 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test helpers may panic
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
+use common::scenario;
 use serde_json::{Value, json};
 use tonav::core::{JointLimits, JointState, JointVector, TimeDelta, Timestamp};
 use tonav::hw::RgbdCamera;
-use tonav::hw::sim::{Scenario, Sim};
+use tonav::hw::sim::Sim;
 use tonav::mission::sim::{SimRunOptions, demonstration_duration_s, run_scenario_with};
 use tonav::mission::{
     ActSource, ActSourceError, ActSourceOptions, ChunkSource, InferenceLatency,
@@ -31,15 +34,6 @@ const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tonav-policy/tests"
 const ACTION_MEAN_RAD: [f32; 6] = [0.0, 0.15, -0.15, 0.0, 0.0, 0.0];
 /// Spread of the positions around it (the random network's outputs are O(1)), rad.
 const ACTION_STD_RAD: f32 = 0.01;
-
-fn scenario(file: &str) -> Scenario {
-    Scenario::from_file(
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tonav-hw/scenarios")
-            .join(file),
-    )
-    .unwrap()
-}
 
 /// Deterministic weights of LeRobot's initialisation scale (uniform with variance
 /// ~1/fan-in; batch-norm buffers near identity).

@@ -3,20 +3,15 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test helpers may panic
 
-use std::path::Path;
+mod common;
+
 use std::sync::atomic::AtomicBool;
 
+use common::scenario;
 use tonav::hw::sim::Scenario;
 use tonav::hw::sim::scenario::{BoxSpec, ObstacleSpec, Window};
 use tonav::mission::sim::{SimRun, SimRunOptions, run_scenario};
 use tonav::mission::{MissionConfig, MissionReport, SafeStopReason, Stage};
-
-fn scenario(file: &str) -> Scenario {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tonav-hw/scenarios")
-        .join(file);
-    Scenario::from_file(&path).unwrap()
-}
 
 fn run(scenario: &Scenario, seed: u64, record: bool) -> SimRun {
     let options = SimRunOptions {

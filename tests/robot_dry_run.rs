@@ -4,10 +4,12 @@
 // Test helpers outside #[test] fns panic on broken fixtures by design.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::Path;
+mod common;
+
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use common::scenario;
 use tonav::core::{JointLimits, TimeDelta, Timestamp};
 use tonav::hw::can::{CanBus, CanFrame, InMemoryBus};
 use tonav::hw::go2::TwistLimits;
@@ -15,22 +17,12 @@ use tonav::hw::go2::sport::parse_move_parameter;
 use tonav::hw::piper::{
     FirmwareVersion, MIT_KD_RANGE, MIT_KP_RANGE, MitCodec, PiperArm, PiperConfig, ids,
 };
-use tonav::hw::sim::Scenario;
 use tonav::hw::{Clock, ManualClock};
 use tonav::mission::robot::dry_run::{BaseEncoding, DryRunOptions, dry_run};
 use tonav::mission::robot::{
     CommandLog, PreflightOptions, SentCommand, check_arm, format_record, is_motion_frame, summarize,
 };
 use tonav::mission::{MissionConfig, MissionError, Pacer, SafeStopReason, Stage};
-
-fn scenario(file: &str) -> Scenario {
-    Scenario::from_file(
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tonav-hw/scenarios")
-            .join(file),
-    )
-    .unwrap()
-}
 
 /// Fast start-up checks for the refusal tests (simulated time is cheap but not free).
 fn quick_preflight() -> PreflightOptions {

@@ -3,17 +3,15 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 #![cfg(feature = "sim")]
 
+mod common;
+
 use tonav::hw::sim::Scenario;
 use tonav::policy::dataset::{Dataset, velocity_labels};
 use tonav::teleop::sim::{OperatorConfig, run_sim_episode};
 use tonav::teleop::{TeleopConfig, TeleopError};
 
 fn drawer() -> Scenario {
-    Scenario::from_file(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tonav-hw/scenarios/drawer.toml"
-    ))
-    .unwrap()
+    common::scenario("drawer.toml")
 }
 
 #[test]
