@@ -6,7 +6,9 @@
 mod act_common;
 
 use act_common::{FIXTURE, FIXTURE_2CAM, FIXTURE_FULL, checkpoint, flat, observation, reference};
-use tonav_policy::act::{ActError, ActPolicy, LoadOptions, Observation, VelocitySource};
+use tonav_policy::act::{
+    ActError, ActPolicy, ChunkPrediction, LoadOptions, Observation, VelocitySource,
+};
 
 fn max_abs(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
@@ -14,6 +16,17 @@ fn max_abs(a: &[f32], b: &[f32]) -> f32 {
         .zip(b)
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f32::max)
+}
+
+/// Max |d| of the normalised and of the raw position chunk against LeRobot's reference.
+fn chunk_errors(out: &ChunkPrediction<'_>, r: &serde_json::Value) -> (f32, f32) {
+    (
+        max_abs(
+            out.positions_normalized,
+            &flat(&r["action_chunk_normalized"]),
+        ),
+        max_abs(out.positions, &flat(&r["action_chunk"])),
+    )
 }
 
 #[test]
@@ -35,11 +48,7 @@ fn plain_lerobot_checkpoint_matches_lerobot_within_1e4() {
             images: &[&img],
         })
         .unwrap();
-    let err_norm = max_abs(
-        out.positions_normalized,
-        &flat(&r["action_chunk_normalized"]),
-    );
-    let err = max_abs(out.positions, &flat(&r["action_chunk"]));
+    let (err_norm, err) = chunk_errors(&out, &r);
     eprintln!("parity: max |d| normalised chunk {err_norm:e}, raw chunk {err:e}");
     assert!(err_norm <= 1e-4, "{err_norm}");
     assert!(err <= 1e-4, "{err}");
@@ -73,12 +82,7 @@ fn velocity_head_checkpoint_matches_lerobot_decoder_plus_head() {
             images: &[&img],
         })
         .unwrap();
-    assert!(
-        max_abs(
-            out.positions_normalized,
-            &flat(&r["action_chunk_normalized"])
-        ) <= 1e-4
-    );
+    assert!(chunk_errors(&out, &r).0 <= 1e-4);
     let err = max_abs(out.velocities, &flat(&r["velocity_chunk"]));
     assert!(err <= 1e-4, "{err}");
     std::fs::remove_dir_all(dir).unwrap();
@@ -239,11 +243,7 @@ fn full_size_checkpoint_matches_lerobot_within_1e4() {
                 images: &[&img],
             })
             .unwrap();
-        let err_norm = max_abs(
-            out.positions_normalized,
-            &flat(&r["action_chunk_normalized"]),
-        );
-        let err = max_abs(out.positions, &flat(&r["action_chunk"]));
+        let (err_norm, err) = chunk_errors(&out, &r);
         eprintln!(
             "full-size parity, {threads} thread(s), packed weights {packed}: max |d| \
              normalised chunk {err_norm:e}, raw chunk {err:e}"
@@ -291,10 +291,7 @@ fn two_cameras_match_lerobot_camera_after_camera() {
             images: &[&front, &wrist],
         })
         .unwrap();
-    let err = max_abs(
-        out.positions_normalized,
-        &flat(&r["action_chunk_normalized"]),
-    );
+    let err = chunk_errors(&out, &r).0;
     assert!(err <= 1e-4, "{err}");
     std::fs::remove_dir_all(dir).unwrap();
 }
@@ -322,12 +319,7 @@ fn identity_action_normalisation_passes_the_network_output_through() {
         })
         .unwrap();
     assert_eq!(out.positions, out.positions_normalized);
-    assert!(
-        max_abs(
-            out.positions_normalized,
-            &flat(&r["action_chunk_normalized"])
-        ) <= 1e-4
-    );
+    assert!(chunk_errors(&out, &r).0 <= 1e-4);
     std::fs::remove_dir_all(dir).unwrap();
 }
 
