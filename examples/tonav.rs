@@ -415,6 +415,9 @@ mod policy {
             ..ActSourceOptions::default()
         };
         let source = ActSource::load(Path::new(dir), options)?;
+        if !m.get_flag("quiet") {
+            println!("policy: {}", source.load_report());
+        }
         for s in scenarios {
             let c = &s.robot.camera;
             source.check_camera(c.width, c.height).map_err(|e| {

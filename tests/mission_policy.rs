@@ -232,8 +232,20 @@ fn the_policy_drives_the_manipulation_stage_through_the_executor() {
     println!("{table}");
     let r = &run.report;
     assert!(r.navigation_success, "the stage needs Ready");
-    let m = r.manipulation.expect("the manipulation stage ran");
+    let m = r.manipulation.clone().expect("the manipulation stage ran");
     let stats = source.stats();
+    // Rejections are counted by reason, and the first one is printed once.
+    assert_eq!(
+        m.chunks_rejected_by_reason.values().sum::<u32>(),
+        m.chunks_rejected,
+        "{m:?}"
+    );
+    let printed = lines
+        .iter()
+        .filter(|l| l.contains("chunk rejected ("))
+        .count();
+    assert_eq!(printed, usize::from(m.chunks_rejected > 0), "{lines:?}");
+    assert_eq!(m.first_rejection.is_some(), m.chunks_rejected > 0);
     // Every delivered chunk reached the executor, and most were accepted.
     assert!(m.chunks_submitted >= 10, "{m:?}");
     assert_eq!(m.chunks_submitted, stats.delivered);

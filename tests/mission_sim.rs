@@ -47,7 +47,7 @@ fn assert_task_succeeds(r: &MissionReport) {
     assert!(e.stand_off_error_m.abs() < 0.02, "stand-off error {e:?}");
     assert!(e.lateral_error_m.abs() < 0.05, "lateral error {e:?}");
     assert!(e.yaw_error_rad.abs() < 3f64.to_radians(), "yaw error {e:?}");
-    let m = r.manipulation.unwrap();
+    let m = r.manipulation.as_ref().unwrap();
     assert_eq!(m.chunks_rejected, 0);
     assert!(m.chunks_submitted > 0);
     assert!(m.tracking_rms_rad.is_finite() && m.rms_jerk_rad_s3.is_finite());
@@ -93,6 +93,8 @@ fn drawer_succeeds_and_report_has_the_documented_json_schema() {
     for key in [
         "chunks_submitted",
         "chunks_rejected",
+        "chunks_rejected_by_reason",
+        "first_rejection",
         "contacts",
         "contact_losses",
         "rms_jerk_rad_s3",
@@ -110,6 +112,18 @@ fn drawer_succeeds_and_report_has_the_documented_json_schema() {
         .map(|s| s["stage"].as_str().unwrap())
         .collect();
     assert_eq!(stages, ["plan", "subgoals", "approach", "manipulation"]);
+    assert_eq!(
+        v["manipulation"]["chunks_rejected_by_reason"],
+        serde_json::json!({})
+    );
+    assert!(v["manipulation"]["first_rejection"].is_null());
+    // A report written before the rejection reasons existed still reads.
+    let mut old = v.clone();
+    let m = old["manipulation"].as_object_mut().unwrap();
+    m.remove("chunks_rejected_by_reason");
+    m.remove("first_rejection");
+    let back: MissionReport = serde_json::from_value(old).unwrap();
+    assert_eq!(back, r);
     // Round trip.
     let back: MissionReport = serde_json::from_value(v).unwrap();
     assert_eq!(back, r);

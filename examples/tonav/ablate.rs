@@ -57,7 +57,7 @@ impl Cell {
         }
         self.safe_stops += u32::try_from(r.safe_stops.len()).unwrap_or(u32::MAX);
         self.gated += r.perception.gated;
-        if let Some(m) = r.manipulation {
+        if let Some(m) = &r.manipulation {
             self.contact_losses += m.contact_losses;
             self.tracking_sum_rad += m.tracking_rms_rad;
             self.manipulated += 1;

@@ -8,15 +8,16 @@ use std::time::Instant;
 use tonav_core::{DEFAULT_CHUNK_STEP, JointState, PIPER_ARM_JOINTS, TimeDelta, Timestamp};
 use tonav_hw::{RgbImage, RgbdFrame};
 use tonav_policy::act::{ActConfig, ActError, ActPolicy, Observation, VelocitySource};
+use tonav_policy::features::ACTION_VELOCITY;
 
 use super::MissionError;
 use super::devices::{ArmChunk, CHUNK_LEN, ChunkSource};
 use super::report::{ManipulationSourceKind, PolicyLatency, PolicyVelocitySource};
 
-/// The checkpoint's joint-state feature key.
-pub const STATE_KEY: &str = "observation.state";
 /// The checkpoint's action feature key.
-pub const ACTION_KEY: &str = "action";
+pub use tonav_policy::features::ACTION as ACTION_KEY;
+/// The checkpoint's joint-state feature key.
+pub use tonav_policy::features::STATE as STATE_KEY;
 /// Largest relative difference between the camera's and the checkpoint's width/height
 /// ratios for which the image is resized rather than refused (1 %).
 pub const MAX_ASPECT_MISMATCH: f64 = 0.01;
@@ -374,6 +375,46 @@ impl ActSource {
         self.policy.config()
     }
 
+    /// What was loaded, in one line: the checkpoint's type, inputs, chunk, where its
+    /// velocities come from and the ACTION-typed outputs it lists without a head for
+    /// them (ignored, see [`ActConfig::extra_outputs`]).
+    #[must_use]
+    pub fn load_report(&self) -> String {
+        let c = self.policy.config();
+        let cameras: Vec<String> = c
+            .cameras
+            .iter()
+            .map(|cam| format!("{} {}x{}", cam.key, cam.width, cam.height))
+            .collect();
+        let mut line = format!(
+            "checkpoint {}: state {}, action {}, {}, chunk {}, dim {}; velocities from {}",
+            self.dir.display(),
+            c.state_dim,
+            c.action_dim,
+            cameras.join(", "),
+            c.chunk_size,
+            c.dim_model,
+            match self.policy.velocity_source() {
+                VelocitySource::Head => "the velocity head",
+                VelocitySource::FiniteDifference => "finite differences of the positions",
+            }
+        );
+        let head = self.policy.velocity_source() == VelocitySource::Head;
+        let ignored: Vec<&str> = c
+            .extra_outputs
+            .iter()
+            .map(String::as_str)
+            .filter(|k| !(head && *k == ACTION_VELOCITY))
+            .collect();
+        if !ignored.is_empty() {
+            line.push_str(&format!(
+                "; outputs without a head (ignored): {}",
+                ignored.join(", ")
+            ));
+        }
+        line
+    }
+
     /// The checkpoint directory.
     #[must_use]
     pub fn checkpoint(&self) -> &Path {
@@ -586,6 +627,8 @@ mod tests {
                     width,
                 })
                 .collect(),
+            extra_outputs: Vec::new(),
+            velocity_head: None,
             chunk_size: 10,
             dim_model: 32,
             n_heads: 4,

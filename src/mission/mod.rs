@@ -54,7 +54,7 @@ pub use devices::{
 pub use error::MissionError;
 pub use pipeline::{MissionTask, pose_error, run_mission, step_text};
 pub use report::{
-    ManipulationMetrics, ManipulationSourceKind, MissionReport, PerceptionMetrics, PlannerKind,
-    PolicyLatency, PolicyVelocitySource, PoseError, SafeStopReason, SafeStopRecord, Stage,
-    StageRecord, format_table,
+    ChunkRejectionRecord, ManipulationMetrics, ManipulationSourceKind, MissionReport,
+    PerceptionMetrics, PlannerKind, PolicyLatency, PolicyVelocitySource, PoseError, SafeStopReason,
+    SafeStopRecord, Stage, StageRecord, format_table,
 };

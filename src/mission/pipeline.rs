@@ -632,11 +632,14 @@ where
                 };
                 if let Some(chunk) = chunk {
                     metrics.chunks_submitted += 1;
-                    if executor
-                        .submit(&chunk, ChunkVelocities::Predicted, self.now)
-                        .is_err()
+                    if let Err(rejection) =
+                        executor.submit(&chunk, ChunkVelocities::Predicted, self.now)
+                        && metrics.record_rejection(self.t_s(), &rejection)
                     {
-                        metrics.chunks_rejected += 1;
+                        self.say(&format!(
+                            "chunk rejected ({}): {rejection}; later rejections are counted in the report",
+                            rejection.reason()
+                        ));
                     }
                 }
                 next_chunk = next_chunk.saturating_add(chunk_step);

@@ -2,7 +2,10 @@
 //!
 //! The report serialises with serde; the README documents its JSON form.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
+use tonav_policy::executor::ChunkRejection;
 
 /// Which planner produced the navigation plan.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -278,13 +281,32 @@ pub struct PoseError {
     pub stand_off_error_m: f64,
 }
 
+/// The first chunk the executor rejected in a manipulation stage.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ChunkRejectionRecord {
+    /// When, s since the mission started.
+    pub t_s: f64,
+    /// The rejection's kind ([`ChunkRejection::reason`]).
+    pub reason: String,
+    /// The executor's message (sample, joint, value and limit where it has them).
+    pub detail: String,
+}
+
 /// Figures of the manipulation stage.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ManipulationMetrics {
     /// Chunks submitted to the executor.
     pub chunks_submitted: u32,
     /// Chunks the executor rejected.
     pub chunks_rejected: u32,
+    /// The rejected chunks by [`ChunkRejection::reason`] (only the reasons that
+    /// occurred); their sum is `chunks_rejected`. Absent from reports written before
+    /// it existed, which read back as empty.
+    #[serde(default)]
+    pub chunks_rejected_by_reason: BTreeMap<String, u32>,
+    /// The first rejection, `None` if every chunk was accepted.
+    #[serde(default)]
+    pub first_rejection: Option<ChunkRejectionRecord>,
     /// Times contact was made (joint torque norm above the contact threshold).
     pub contacts: u32,
     /// Times contact was lost before the task succeeded.
@@ -300,6 +322,27 @@ pub struct ManipulationMetrics {
     pub tracking_max_rad: f64,
     /// Ticks on which the impedance reference was clamped to a limit.
     pub clamped_ticks: u32,
+}
+
+impl ManipulationMetrics {
+    /// Counts a rejected chunk under its reason and keeps the first one's details.
+    /// Returns `true` for the first rejection (the one worth printing).
+    pub fn record_rejection(&mut self, t_s: f64, rejection: &ChunkRejection) -> bool {
+        self.chunks_rejected += 1;
+        *self
+            .chunks_rejected_by_reason
+            .entry(rejection.reason().to_owned())
+            .or_default() += 1;
+        let first = self.first_rejection.is_none();
+        if first {
+            self.first_rejection = Some(ChunkRejectionRecord {
+                t_s,
+                reason: rejection.reason().to_owned(),
+                detail: rejection.to_string(),
+            });
+        }
+        first
+    }
 }
 
 /// Perception figures over the whole mission.
@@ -458,6 +501,20 @@ pub fn format_table(r: &MissionReport) -> String {
             "chunks (submitted / rejected)".into(),
             format!("{} / {}", m.chunks_submitted, m.chunks_rejected),
         ));
+        if !m.chunks_rejected_by_reason.is_empty() {
+            let reasons: Vec<String> = m
+                .chunks_rejected_by_reason
+                .iter()
+                .map(|(reason, n)| format!("{reason} {n}"))
+                .collect();
+            rows.push(("rejected chunks by reason".into(), reasons.join(", ")));
+        }
+        if let Some(first) = &m.first_rejection {
+            rows.push((
+                "first rejection".into(),
+                format!("{:.2} s: {}", first.t_s, first.detail),
+            ));
+        }
     }
     let p = &r.perception;
     rows.push((

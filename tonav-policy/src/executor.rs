@@ -185,6 +185,32 @@ pub enum ChunkRejection {
     },
 }
 
+impl ChunkRejection {
+    /// The rejection's kind as a snake_case name (`empty`, `from_the_future`, `too_old`,
+    /// `stale`, `out_of_order`, `non_finite`, `position_limit`, `velocity_limit`,
+    /// `step_too_large`, `jump`): what reports count rejections by.
+    ///
+    /// ```
+    /// use tonav_policy::executor::ChunkRejection;
+    /// assert_eq!(ChunkRejection::Jump { joint: 0, jump_rad: 0.5 }.reason(), "jump");
+    /// ```
+    #[must_use]
+    pub fn reason(&self) -> &'static str {
+        match self {
+            Self::Empty => "empty",
+            Self::FromTheFuture { .. } => "from_the_future",
+            Self::TooOld { .. } => "too_old",
+            Self::Stale { .. } => "stale",
+            Self::OutOfOrder { .. } => "out_of_order",
+            Self::NonFinite { .. } => "non_finite",
+            Self::PositionLimit { .. } => "position_limit",
+            Self::VelocityLimit { .. } => "velocity_limit",
+            Self::StepTooLarge { .. } => "step_too_large",
+            Self::Jump { .. } => "jump",
+        }
+    }
+}
+
 impl fmt::Display for ChunkRejection {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

@@ -10,6 +10,8 @@ pub mod ppcot;
 
 pub mod executor;
 
+pub mod features;
+
 pub mod losses;
 
 #[cfg(feature = "act")]

@@ -470,10 +470,12 @@ pub fn kl_to_standard_normal(
     Ok(sum / batch as f64)
 }
 
-/// Velocity labels from reached positions recorded every `dt_s` seconds (the recording
-/// rate, 1/30 s in the paper): backward differences `(q_k - q_(k-1)) / dt`, and the forward
-/// difference for the first frame (zero for a single frame). `positions` and `out` are
-/// `[frame][joint]`.
+/// Velocity labels by finite differences of positions recorded every `dt_s` seconds
+/// (the recording rate, 1/30 s in the paper), for a dataset that did not record
+/// velocities: the forward difference `(q_(k+1) - q_k) / dt`, the form
+/// [`policy_loss`]'s consistency term uses, with the last frame repeating the previous
+/// label (zeros for a single frame). `positions` and `out` are `[frame][joint]`. The
+/// training plugin (`python/lerobot_policy_act_velocity`) applies the same rule.
 ///
 /// # Errors
 /// [`LossError::Length`] if `positions` or `out` is not a whole number of `joints`-rows of
@@ -483,7 +485,7 @@ pub fn kl_to_standard_normal(
 /// use tonav_policy::losses::velocity_labels;
 /// let mut v = [0.0; 3];
 /// velocity_labels(&[0.0, 0.1, 0.3], 1, 0.1, &mut v).unwrap();
-/// assert!((v[0] - 1.0).abs() < 1e-12 && (v[1] - 1.0).abs() < 1e-12 && (v[2] - 2.0).abs() < 1e-12);
+/// assert!((v[0] - 1.0).abs() < 1e-12 && (v[1] - 2.0).abs() < 1e-12 && (v[2] - 2.0).abs() < 1e-12);
 /// ```
 pub fn velocity_labels(
     positions: &[f64],
@@ -507,10 +509,10 @@ pub fn velocity_labels(
     check_len("out", positions.len(), out.len())?;
     let frames = positions.len() / joints;
     for k in 0..frames {
-        let (a, b) = match (k, frames) {
-            (_, 1) => (0, 0),
-            (0, _) => (0, 1),
-            _ => (k - 1, k),
+        let (a, b) = match k {
+            _ if frames == 1 => (0, 0),
+            _ if k + 1 == frames => (k - 1, k),
+            _ => (k, k + 1),
         };
         for j in 0..joints {
             out[k * joints + j] = (positions[b * joints + j] - positions[a * joints + j]) / dt_s;

@@ -171,6 +171,121 @@ fn strict_loading_names_the_key() {
     }
 }
 
+/// Rewrites `dir/config.json` through `edit`.
+fn edit_config(dir: &std::path::Path, edit: impl Fn(&mut serde_json::Value)) {
+    let path = dir.join("config.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    edit(&mut v);
+    std::fs::write(&path, serde_json::to_string_pretty(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn action_typed_outputs_without_a_head_are_accepted_and_named() {
+    // What `lerobot-train --policy.type=act` writes for a tonav-recorded dataset.
+    let dir = checkpoint(
+        FIXTURE,
+        "extra",
+        "model.safetensors.header.json",
+        None,
+        |_| {},
+    );
+    edit_config(&dir, |v| {
+        v["output_features"]["action.velocity"] =
+            serde_json::json!({"type": "ACTION", "shape": [6]});
+    });
+    let policy = ActPolicy::load(&dir).unwrap();
+    assert_eq!(policy.config().extra_outputs, ["action.velocity"]);
+    assert_eq!(policy.velocity_source(), VelocitySource::FiniteDifference);
+    // Not ACTION-typed, or an `action.velocity` that does not match `action`: refused.
+    edit_config(&dir, |v| {
+        v["output_features"]["action.velocity"]["type"] = "STATE".into();
+    });
+    assert!(matches!(
+        ActPolicy::load(&dir).unwrap_err(),
+        ActError::ConfigValue { key, .. } if key == "output_features.action.velocity"
+    ));
+    edit_config(&dir, |v| {
+        v["output_features"]["action.velocity"] =
+            serde_json::json!({"type": "ACTION", "shape": [5]});
+    });
+    assert!(matches!(
+        ActPolicy::load(&dir).unwrap_err(),
+        ActError::ConfigValue { key, .. } if key == "output_features.action.velocity.shape"
+    ));
+    // The robot's `action` is still checked.
+    edit_config(&dir, |v| {
+        v["output_features"] = serde_json::json!({"action": {"type": "ACTION", "shape": [2, 3]}});
+    });
+    assert!(matches!(
+        ActPolicy::load(&dir).unwrap_err(),
+        ActError::ConfigValue { key, .. } if key == "output_features.action.shape"
+    ));
+    edit_config(&dir, |v| v["type"] = "diffusion".into());
+    assert!(matches!(
+        ActPolicy::load(&dir).unwrap_err(),
+        ActError::ConfigValue { key, .. } if key == "type"
+    ));
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn an_act_velocity_checkpoint_declares_its_head() {
+    let as_plugin = |v: &mut serde_json::Value, head: bool| {
+        v["type"] = "act_velocity".into();
+        v["use_velocity_head"] = head.into();
+        v["output_features"]["action.velocity"] =
+            serde_json::json!({"type": "ACTION", "shape": [6]});
+    };
+    let vel = checkpoint(
+        FIXTURE,
+        "plugin-vel",
+        "model_velocity.safetensors.header.json",
+        Some("velocity_policy_postprocessor_step_0_unnormalizer_processor.safetensors"),
+        |_| {},
+    );
+    edit_config(&vel, |v| as_plugin(v, true));
+    let policy = ActPolicy::load(&vel).unwrap();
+    assert_eq!(policy.velocity_source(), VelocitySource::Head);
+    assert_eq!(policy.config().velocity_head, Some(true));
+    // The head's tensors with `use_velocity_head: false` are unexpected.
+    edit_config(&vel, |v| as_plugin(v, false));
+    assert!(matches!(
+        ActPolicy::load(&vel).unwrap_err(),
+        ActError::UnexpectedTensor { key, .. } if key.starts_with("model.velocity_head")
+    ));
+    // A declared head without its tensors is missing.
+    let plain = checkpoint(
+        FIXTURE,
+        "plugin-plain",
+        "model.safetensors.header.json",
+        None,
+        |_| {},
+    );
+    edit_config(&plain, |v| as_plugin(v, true));
+    assert!(matches!(
+        ActPolicy::load(&plain).unwrap_err(),
+        ActError::MissingTensor { key, .. } if key.starts_with("model.velocity_head")
+    ));
+    edit_config(&plain, |v| as_plugin(v, false));
+    assert_eq!(
+        ActPolicy::load(&plain).unwrap().velocity_source(),
+        VelocitySource::FiniteDifference
+    );
+    edit_config(&plain, |v| {
+        v.as_object_mut().unwrap().remove("use_velocity_head");
+    });
+    assert!(matches!(
+        ActPolicy::load(&plain).unwrap_err(),
+        ActError::ConfigMissing {
+            key: "use_velocity_head"
+        }
+    ));
+    for d in [vel, plain] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
 #[test]
 fn wrong_observation_sizes_are_errors() {
     let dir = checkpoint(

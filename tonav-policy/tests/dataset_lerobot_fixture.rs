@@ -41,11 +41,11 @@ fn reads_every_field_of_a_lerobot_written_dataset() {
             assert_eq!((img.width, img.height), (16, 12));
             assert!(img.data.iter().all(|&p| p == (k * 10 + e) as u8));
         }
+        // The recorded `action.velocity`, frame by frame.
         let labels = velocity_labels(&ep, 30).unwrap();
-        assert!(
-            labels.iter().flatten().all(|x| (x - 0.3).abs() < 1e-4),
-            "{labels:?}"
-        );
+        for (l, f) in labels.iter().zip(&ep.frames) {
+            assert_eq!(l.as_slice(), f.action_velocity().unwrap());
+        }
     }
 }
 

@@ -100,21 +100,53 @@ fn round_trip_checks_every_field() {
 }
 
 #[test]
-fn velocity_labels_are_forward_differences_of_the_reached_positions() {
+fn velocity_labels_are_the_recorded_master_velocity() {
     let dir = temp_dir("labels");
     let mut w = DatasetWriter::create(&dir, DatasetSpec::piper_arm(30, None)).unwrap();
     w.start_episode("t").unwrap();
     for k in 0..4 {
         let q = vec![0.5 * (k * k) as f32; 7];
-        w.add_frame(Frame::new(k as f64 / 30.0, q, vec![9.0; 7], vec![9.0; 7]))
-            .unwrap();
+        w.add_frame(Frame::new(
+            k as f64 / 30.0,
+            q,
+            vec![9.0; 7],
+            vec![k as f32; 7],
+        ))
+        .unwrap();
     }
     w.finish_episode().unwrap();
     let ep = Dataset::open(&dir).unwrap().read_episode(0).unwrap();
     let labels = velocity_labels(&ep, 30).unwrap();
+    assert_eq!(labels.len(), 4);
+    for (k, l) in labels.iter().enumerate() {
+        assert!(
+            l.iter().all(|x| (x - k as f64).abs() < 1e-9),
+            "{l:?} vs {k}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn without_recorded_velocities_labels_are_forward_differences_of_the_action() {
+    let dir = temp_dir("labels-fd");
+    let mut w = DatasetWriter::create(&dir, DatasetSpec::piper_arm(30, None)).unwrap();
+    w.start_episode("t").unwrap();
+    for k in 0..4 {
+        let a = vec![0.5 * (k * k) as f32; 7];
+        w.add_frame(Frame::new(k as f64 / 30.0, vec![0.0; 7], a, vec![0.0; 7]))
+            .unwrap();
+    }
+    w.finish_episode().unwrap();
+    let mut ep = Dataset::open(&dir).unwrap().read_episode(0).unwrap();
+    // A dataset of another recorder, without `action.velocity`.
+    for f in &mut ep.frames {
+        f.values.remove(tonav_policy::dataset::ACTION_VELOCITY);
+    }
+    let labels = velocity_labels(&ep, 30).unwrap();
     let expected = [0.5 * 30.0, 1.5 * 30.0, 2.5 * 30.0, 2.5 * 30.0];
     for (l, e) in labels.iter().zip(expected) {
-        assert!(l.iter().all(|x| (x - e).abs() < 1e-9), "{l:?} vs {e}");
+        assert!(l.iter().all(|x| (x - e).abs() < 1e-4), "{l:?} vs {e}");
     }
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -80,11 +80,12 @@ fn default_weights_are_the_papers() {
 }
 
 #[test]
-fn velocity_labels_are_backward_differences_at_the_recording_rate() {
+fn velocity_labels_are_forward_differences_at_the_recording_rate() {
     let q = [0.0, 1.0, 0.1, 1.5, 0.3, 1.5];
     let mut v = [0.0; 6];
     velocity_labels(&q, 2, 0.1, &mut v).unwrap();
-    let expected = [1.0, 5.0, 1.0, 5.0, 2.0, 0.0];
+    // (q1 - q0) / dt, (q2 - q1) / dt, and the last frame repeats the previous label.
+    let expected = [1.0, 5.0, 2.0, 0.0, 2.0, 0.0];
     for (a, b) in v.iter().zip(expected) {
         assert!((a - b).abs() < 1e-12, "{v:?}");
     }
@@ -216,5 +217,82 @@ proptest! {
         check(&gv, &pv, &|x| total(&pp, x, &mu, &ls))?;
         check(&gm, &mu, &|x| total(&pp, &pv, x, &ls))?;
         check(&gl, &ls, &|x| total(&pp, &pv, &mu, x))?;
+    }
+}
+
+/// The fixture shared with the training plugin (`python/lerobot_policy_act_velocity`,
+/// written by its `scripts/make_loss_fixture.py` from the PyTorch loss): both sides
+/// must give its expected terms to 1e-6.
+#[test]
+fn policy_loss_matches_the_training_plugin_on_the_shared_fixture() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/loss_fixture.json"
+    ))
+    .unwrap();
+    let fixture: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let cases = fixture["cases"].as_array().unwrap();
+    assert!(cases.len() >= 3, "the fixture has {} cases", cases.len());
+    let floats = |v: &serde_json::Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let count = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap() as usize;
+    for case in cases {
+        let name = case["name"].as_str().unwrap();
+        let shape = ChunkShape {
+            batch: count(&case["shape"], "batch"),
+            steps: count(&case["shape"], "steps"),
+            joints: count(&case["shape"], "joints"),
+        };
+        let is_pad: Option<Vec<bool>> = case["is_pad"]
+            .as_array()
+            .map(|a| a.iter().map(|x| x.as_bool().unwrap()).collect());
+        let (pp, pv, lp, lv, mu, ls) = (
+            floats(&case["predicted_position"]),
+            floats(&case["predicted_velocity"]),
+            floats(&case["label_position"]),
+            floats(&case["label_velocity"]),
+            floats(&case["mu"]),
+            floats(&case["log_sigma_x2"]),
+        );
+        let w = &case["weights"];
+        let weights = LossWeights {
+            velocity: w["velocity"].as_f64().unwrap(),
+            consistency: w["consistency"].as_f64().unwrap(),
+            kl: w["kl"].as_f64().unwrap(),
+            dt_s: w["dt_s"].as_f64().unwrap(),
+        };
+        let terms = policy_loss(
+            &LossInputs {
+                shape,
+                predicted_position: &pp,
+                predicted_velocity: &pv,
+                label_position: &lp,
+                label_velocity: &lv,
+                is_pad: is_pad.as_deref(),
+                mu: &mu,
+                log_sigma_x2: &ls,
+            },
+            &weights,
+        )
+        .unwrap();
+        let e = &case["expected"];
+        for (what, got) in [
+            ("position", terms.position),
+            ("velocity", terms.velocity),
+            ("consistency", terms.consistency),
+            ("kl", terms.kl),
+            ("total", terms.total),
+        ] {
+            let want = e[what].as_f64().unwrap();
+            assert!(
+                (got - want).abs() <= 1e-6,
+                "case {name}: {what} {got} (Rust) vs {want} (PyTorch)"
+            );
+        }
     }
 }

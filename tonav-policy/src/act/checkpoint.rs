@@ -7,6 +7,11 @@ use safetensors::{Dtype, SafeTensors};
 use serde_json::Value;
 
 use super::ActError;
+use crate::features::{ACTION, ACTION_VELOCITY, STATE};
+
+/// The policy type the tonav LeRobot plugin (`python/lerobot_policy_act_velocity`)
+/// registers: LeRobot's ACT plus a velocity head.
+pub const ACT_VELOCITY_TYPE: &str = "act_velocity";
 
 /// How a feature is normalised (LeRobot `NormalizationMode`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,6 +58,17 @@ pub struct ActConfig {
     pub n_decoder_layers: usize,
     /// CVAE latent size.
     pub latent_dim: usize,
+    /// ACTION-typed output features other than `action`, in the checkpoint's order.
+    /// LeRobot lists every dataset key that starts with `action` among a policy's
+    /// outputs, so a plain ACT trained on a dataset with `action.velocity` names it
+    /// although it has no head for it; such entries are accepted and named here (the
+    /// load report), and only the velocity head, if any, reads `action.velocity`.
+    pub extra_outputs: Vec<String>,
+    /// Whether the checkpoint declares a velocity head: `Some(flag)` from the
+    /// `use_velocity_head` field of an `act_velocity` checkpoint (the tonav LeRobot
+    /// plugin), `None` for a plain `act` checkpoint, whose velocity head, if any, is
+    /// recognised by its tensors.
+    pub velocity_head: Option<bool>,
     /// Normalisation of VISUAL, STATE and ACTION features.
     pub norm_visual: NormMode,
     /// See `norm_visual`.
@@ -120,15 +136,34 @@ impl ActConfig {
     ///
     /// # Errors
     /// [`ActError::ConfigMissing`] / [`ActError::ConfigValue`] naming the key of a missing
-    /// or unsupported value (type other than `act`, pre-norm, a non-ReLU activation, a
+    /// or unsupported value (type other than `act` / `act_velocity`, pre-norm, a non-ReLU activation, a
     /// backbone other than resnet18, dilation, environment-state input, cameras of
-    /// different sizes, no camera, …).
+    /// different sizes, no camera, an output feature that is not ACTION-typed, …).
     pub fn from_json(text: &str) -> Result<Self, ActError> {
         let v: Value = serde_json::from_str(text).map_err(|e| ActError::Json {
             file: "config.json".into(),
             message: e.to_string(),
         })?;
-        require(&v, "type", &Value::from("act"))?;
+        let velocity_head = match field(&v, "type")?.as_str() {
+            Some("act") => None,
+            Some(ACT_VELOCITY_TYPE) => {
+                Some(field(&v, "use_velocity_head")?.as_bool().ok_or_else(|| {
+                    ActError::ConfigValue {
+                        key: "use_velocity_head".into(),
+                        value: v["use_velocity_head"].to_string(),
+                    }
+                })?)
+            }
+            _ => {
+                return Err(ActError::ConfigValue {
+                    key: "type".into(),
+                    value: format!(
+                        "{} (expected \"act\" or \"{ACT_VELOCITY_TYPE}\")",
+                        v["type"]
+                    ),
+                });
+            }
+        };
         require(&v, "n_obs_steps", &Value::from(1))?;
         require(&v, "vision_backbone", &Value::from("resnet18"))?;
         require(
@@ -151,7 +186,7 @@ impl ActConfig {
             let kind = feature.get("type").and_then(Value::as_str).unwrap_or("");
             let shape = shape_of(feature, key)?;
             match (kind, shape.as_slice()) {
-                ("STATE", [n]) if key == "observation.state" && *n > 0 => state_dim = Some(*n),
+                ("STATE", [n]) if key == STATE && *n > 0 => state_dim = Some(*n),
                 ("VISUAL", [3, h, w]) if *h > 0 && *w > 0 => cameras.push(CameraFeature {
                     key: key.clone(),
                     height: *h,
@@ -184,7 +219,7 @@ impl ActConfig {
             });
         }
         let outputs = field(&v, "output_features")?;
-        let action = outputs.get("action").ok_or(ActError::ConfigMissing {
+        let action = outputs.get(ACTION).ok_or(ActError::ConfigMissing {
             key: "output_features.action",
         })?;
         let action_shape = shape_of(action, "output_features.action")?;
@@ -194,20 +229,35 @@ impl ActConfig {
                 value: format!("{action_shape:?}"),
             });
         };
-        if let Some(extra) = outputs
-            .as_object()
-            .and_then(|o| o.keys().find(|k| k.as_str() != "action"))
-        {
-            return Err(ActError::ConfigValue {
-                key: format!("output_features.{extra}"),
-                value: "only `action` is supported".into(),
-            });
+        let mut extra_outputs = Vec::new();
+        for (key, feature) in outputs.as_object().into_iter().flatten() {
+            if key == ACTION {
+                continue;
+            }
+            if feature.get("type").and_then(Value::as_str) != Some("ACTION") {
+                return Err(ActError::ConfigValue {
+                    key: format!("output_features.{key}"),
+                    value: format!("{feature} (only ACTION-typed outputs are accepted)"),
+                });
+            }
+            if key == ACTION_VELOCITY && shape_of(feature, key)? != [action_dim] {
+                return Err(ActError::ConfigValue {
+                    key: format!("output_features.{key}.shape"),
+                    value: format!(
+                        "{} (expected [{action_dim}], the shape of `action`)",
+                        feature["shape"]
+                    ),
+                });
+            }
+            extra_outputs.push(key.clone());
         }
         let norm = field(&v, "normalization_mapping")?;
         let config = Self {
             state_dim,
             action_dim,
             cameras,
+            extra_outputs,
+            velocity_head,
             chunk_size: usize_field(&v, "chunk_size")?,
             dim_model: usize_field(&v, "dim_model")?,
             n_heads: usize_field(&v, "n_heads")?,

@@ -6,9 +6,15 @@
 //! unexpected or mis-shaped tensor, a non-f32 tensor, an unsupported config value or a
 //! pickled checkpoint is an [`ActError`] naming the key. The CVAE's `vae_encoder*`
 //! tensors are training-only and skipped. The velocity extension adds
-//! `model.velocity_head.{weight,bias}` and `action.velocity.{mean,std}` statistics; a
-//! plain ACT checkpoint loads too, and its velocities are then finite differences of the
-//! position chunk ([`VelocitySource::FiniteDifference`]).
+//! `model.velocity_head.{weight,bias}` (a linear layer on the decoder output, beside
+//! `model.action_head`) and `action.velocity` statistics in the unnormaliser's file,
+//! normalised with the ACTION mode. Checkpoints of type `act_velocity` (the LeRobot
+//! plugin in `python/lerobot_policy_act_velocity`) declare the head in
+//! `use_velocity_head`; a plain `act` checkpoint has one where its tensors are, and
+//! without one its velocities are finite differences of the position chunk
+//! ([`VelocitySource::FiniteDifference`]). ACTION-typed outputs other than `action`
+//! (LeRobot lists `action.velocity` for any dataset that records it) are accepted and
+//! listed in [`ActConfig::extra_outputs`].
 //!
 //! The forward pass follows LeRobot's `modeling_act.py` in eval mode: latent token from
 //! a zero latent, ResNet-18 layer4 features with the 2D sine embedding, post-norm
@@ -36,7 +42,8 @@ mod winograd;
 
 use std::path::{Path, PathBuf};
 
-pub use checkpoint::{ActConfig, CameraFeature, NormMode};
+use crate::features::{ACTION, ACTION_VELOCITY, STATE};
+pub use checkpoint::{ACT_VELOCITY_TYPE, ActConfig, CameraFeature, NormMode};
 use checkpoint::{TensorFile, processor_state_file};
 use tonav_core::{ActionVelocity, ActionVelocityChunk, JointVector, TimeDelta, Timestamp};
 
@@ -429,12 +436,7 @@ impl ActPolicy {
             "policy_preprocessor",
             "normalizer_processor",
         )?)?;
-        let state_norm = Affine::new(
-            config.norm_state,
-            &mut pre,
-            "observation.state",
-            &[config.state_dim],
-        )?;
+        let state_norm = Affine::new(config.norm_state, &mut pre, STATE, &[config.state_dim])?;
         let image_norm = config
             .cameras
             .iter()
@@ -446,12 +448,13 @@ impl ActPolicy {
             "unnormalizer_processor",
         )?)?;
         let (action_gain, action_bias) =
-            Affine::inverse(config.norm_action, &mut post, "action", config.action_dim)?;
+            Affine::inverse(config.norm_action, &mut post, ACTION, config.action_dim)?;
         let (velocity_gain, velocity_bias) = if net.has_velocity_head() {
+            // LeRobot normalises every ACTION-typed feature with the ACTION mode.
             Affine::inverse(
-                NormMode::MeanStd,
+                config.norm_action,
                 &mut post,
-                "action.velocity",
+                ACTION_VELOCITY,
                 config.action_dim,
             )?
         } else {
@@ -544,7 +547,7 @@ impl ActPolicy {
         let cfg = &self.config;
         if obs.state.len() != cfg.state_dim {
             return Err(ActError::Observation {
-                what: "observation.state".into(),
+                what: STATE.into(),
                 expected: cfg.state_dim,
                 actual: obs.state.len(),
             });

@@ -808,9 +808,13 @@ impl Network {
         }
         let decoder_norm = Norm::load(t, "model.decoder.norm", d)?;
         let action_head = Linear::load(t, "model.action_head", (a, d), chunk, pack)?;
-        let velocity_head = if t.tensors.contains_key("model.velocity_head.weight")
-            || t.tensors.contains_key("model.velocity_head.bias")
-        {
+        // An `act_velocity` checkpoint declares its head (its tensors are then required,
+        // or refused as unexpected); a plain `act` one has it where its tensors are.
+        let has_head = cfg.velocity_head.unwrap_or_else(|| {
+            t.tensors.contains_key("model.velocity_head.weight")
+                || t.tensors.contains_key("model.velocity_head.bias")
+        });
+        let velocity_head = if has_head {
             Some(Linear::load(t, "model.velocity_head", (a, d), chunk, pack)?)
         } else {
             None

@@ -68,12 +68,7 @@ pub use writer::{DatasetSpec, DatasetWriter, EpisodeSummary, Frame};
 
 use std::path::PathBuf;
 
-/// The feature name of the follower's reached joint positions.
-pub const STATE: &str = "observation.state";
-/// The feature name of the master's command.
-pub const ACTION: &str = "action";
-/// The feature name of the master's velocity reference.
-pub const ACTION_VELOCITY: &str = "action.velocity";
+pub use crate::features::{ACTION, ACTION_VELOCITY, STATE};
 
 /// What went wrong reading or writing a dataset. Every variant names the file.
 #[derive(Debug, thiserror::Error)]

@@ -429,16 +429,16 @@ fn read_stats(path: &Path) -> Result<BTreeMap<String, FeatureStats>, DatasetErro
     Ok(out)
 }
 
-/// Velocity labels for training: the finite differences of the reached follower
-/// positions (`observation.state`) at the recording rate, rad/s (gripper m/s).
-///
-/// Label `k` is the forward difference `(q[k+1] - q[k]) * fps`, the form the
-/// motion-consistency loss uses (`(q[h+1] - q[h]) / dt` against `qd[h]`, `dt = 1/fps`);
-/// the last frame repeats the previous label, and a one-frame episode gets zeros.
+/// Velocity labels for training, rad/s (gripper m/s), one per frame: the recorded
+/// `action.velocity` (the master's velocity, what `tonav teleop --record` writes) where
+/// the dataset has that feature, else [`crate::losses::velocity_labels`] of the recorded
+/// `action` at the recording rate (forward differences, the last frame repeating the
+/// previous label). The training plugin (`python/lerobot_policy_act_velocity`) uses the
+/// same rule.
 ///
 /// # Errors
-/// [`DatasetError::InvalidInput`] if a frame has no `observation.state`, the lengths
-/// differ, or `fps` is zero.
+/// [`DatasetError::InvalidInput`] if a frame lacks `action` (or has `action.velocity`
+/// while another frame has none), the lengths differ, or `fps` is zero.
 pub fn velocity_labels(episode: &Episode, fps: u32) -> Result<Vec<Vec<f64>>, DatasetError> {
     if fps == 0 {
         return Err(DatasetError::InvalidInput {
@@ -446,31 +446,40 @@ pub fn velocity_labels(episode: &Episode, fps: u32) -> Result<Vec<Vec<f64>>, Dat
             what: "zero".to_owned(),
         });
     }
-    let states = episode
-        .frames
-        .iter()
-        .map(|f| f.state())
-        .collect::<Option<Vec<_>>>()
-        .ok_or(DatasetError::InvalidInput {
-            field: "observation.state",
-            what: format!("a frame of episode {} has none", episode.index),
-        })?;
-    let dims = states.first().map_or(0, |s| s.len());
-    if states.iter().any(|s| s.len() != dims) {
-        return Err(DatasetError::InvalidInput {
-            field: "observation.state",
-            what: "frames have different lengths".to_owned(),
-        });
+    let rows = |field: &'static str, get: fn(&RecordedFrame) -> Option<&[f64]>| {
+        let rows = episode
+            .frames
+            .iter()
+            .map(get)
+            .collect::<Option<Vec<_>>>()
+            .ok_or(DatasetError::InvalidInput {
+                field,
+                what: format!("a frame of episode {} has none", episode.index),
+            })?;
+        let dims = rows.first().map_or(0, |r| r.len());
+        if rows.iter().any(|r| r.len() != dims) {
+            return Err(DatasetError::InvalidInput {
+                field,
+                what: "frames have different lengths".to_owned(),
+            });
+        }
+        Ok((rows, dims))
+    };
+    if episode.frames.iter().any(|f| f.action_velocity().is_some()) {
+        let (rows, _) = rows(ACTION_VELOCITY, RecordedFrame::action_velocity)?;
+        return Ok(rows.into_iter().map(<[f64]>::to_vec).collect());
     }
-    let rate = f64::from(fps);
-    let mut labels: Vec<Vec<f64>> = states
-        .windows(2)
-        .map(|w| w[1].iter().zip(w[0]).map(|(b, a)| (b - a) * rate).collect())
-        .collect();
-    match labels.last().cloned() {
-        Some(last) => labels.push(last),
-        None if !states.is_empty() => labels.push(vec![0.0; dims]),
-        None => {}
+    let (rows, dims) = rows(ACTION, RecordedFrame::action)?;
+    if rows.is_empty() {
+        return Ok(Vec::new());
     }
-    Ok(labels)
+    let flat: Vec<f64> = rows.concat();
+    let mut out = vec![0.0; flat.len()];
+    crate::losses::velocity_labels(&flat, dims, 1.0 / f64::from(fps), &mut out).map_err(|e| {
+        DatasetError::InvalidInput {
+            field: ACTION,
+            what: e.to_string(),
+        }
+    })?;
+    Ok(out.chunks_exact(dims.max(1)).map(<[f64]>::to_vec).collect())
 }
