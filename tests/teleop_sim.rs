@@ -6,9 +6,11 @@
 mod common;
 
 use tonav::hw::sim::Scenario;
+use tonav::hw::sim::{Sim, SimCamera};
+use tonav::hw::{Arm, Tick};
 use tonav::policy::dataset::{Dataset, velocity_labels};
 use tonav::teleop::sim::{OperatorConfig, run_sim_episode};
-use tonav::teleop::{TeleopConfig, TeleopError};
+use tonav::teleop::{Recording, TeleopConfig, TeleopError, World, run_session};
 
 fn drawer() -> Scenario {
     common::scenario("drawer.toml")
@@ -130,4 +132,50 @@ fn record_all_tasks_when_asked() {
         episodes: 10,
     };
     tonav::teleop::sim::run_command(&cmd, &mut |line| eprintln!("{line}")).unwrap();
+}
+
+/// Ends the session after `ticks` control cycles.
+struct Ticks(u64);
+
+impl World for Ticks {
+    fn before_tick(&mut self, tick: &Tick) -> Result<bool, TeleopError> {
+        Ok(tick.cycle < self.0)
+    }
+}
+
+#[test]
+fn stopping_a_recording_session_never_loses_the_recorder_result() {
+    // The recorder used to be stopped from outside, which could end its loop before the
+    // step that hands the recording back ran ("recorder ended without a result").
+    let scenario = drawer();
+    let dir = std::env::temp_dir().join(format!("tonav-teleop-stop-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let spec = tonav::policy::dataset::DatasetSpec::piper_arm(30, None);
+    let mut writer = Some(tonav::policy::dataset::DatasetWriter::create(&dir, spec).unwrap());
+    let mut config = TeleopConfig::coupled();
+    config.control_rate_hz = 1000.0;
+    config.record_rate_hz = 200;
+    for attempt in 0..40_u64 {
+        let sim = Sim::with_seed(&scenario, attempt).unwrap();
+        let (mut master, mut follower) = (sim.arm(), sim.arm());
+        master.enable().unwrap();
+        follower.enable().unwrap();
+        let recording = Recording::<SimCamera> {
+            writer: writer.take().unwrap(),
+            task: "stop".into(),
+            camera: None,
+        };
+        let result = run_session(
+            &config,
+            master,
+            follower,
+            Ticks(attempt % 7),
+            Some(recording),
+            1000,
+        )
+        .unwrap_or_else(|e| panic!("attempt {attempt}: {e}"));
+        let (rec, _frames) = result.recording.expect("the recording is handed back");
+        writer = Some(rec.writer);
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -366,8 +366,11 @@ where
     let control_loop = control.wait()?;
     let (recording, record_loop) = match recorder {
         Some(h) => {
+            // The recorder's own flag, not the loop's: its next step sees it, records
+            // the newest sample, hands its result over and ends the loop. Stopping the
+            // loop itself (`join`) could end it before that step ran.
             h.stop.store(true, core::sync::atomic::Ordering::Release);
-            let report = h.handle.join()?;
+            let report = h.handle.wait()?;
             let (mut rec, frames, err) = h
                 .result
                 .lock()
