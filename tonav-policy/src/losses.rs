@@ -17,7 +17,12 @@
 //!
 //! Defaults: `lambda_v = 0.1`, `lambda_c = 0.1`, `beta = 10`, `dt = 1/30 s` (the paper).
 //! All arrays are flat, row-major `[batch][step][joint]` (`[batch][latent]` for the
-//! posterior), in whatever units the policy is trained in (normalised or rad).
+//! posterior), in whatever units the policy is trained in (normalised or rad). The
+//! training plugin (`python/lerobot_policy_act_velocity`, `losses.py`) implements the
+//! same definitions in PyTorch; `tests/loss_fixture.json` holds cases both test suites
+//! check to 1e-6. It takes `L_pos` and `L_vel` on normalised values, as LeRobot does,
+//! and `L_con` on the unnormalised predictions (rad, rad/s), the units in which
+//! `qd = dq/dt` holds.
 
 use core::fmt;
 

@@ -36,7 +36,7 @@ from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 from lerobot.processor.normalize_processor import UnnormalizerProcessorStep
 from lerobot_policy_act_velocity.modeling_act_velocity import ACTVelocityPolicy
 
-ACTION_VELOCITY = "action.velocity"
+from lerobot_policy_act_velocity.features import ACTION_VELOCITY
 
 
 def load(checkpoint: Path):

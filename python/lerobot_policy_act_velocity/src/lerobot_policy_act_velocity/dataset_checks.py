@@ -17,14 +17,10 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from .features import ACTION, ACTION_VELOCITY, IMAGE_PREFIX, STATE
 from .velocity import frame_velocity_labels, velocity_stats
 
 logger = logging.getLogger(__name__)
-
-STATE = "observation.state"
-ACTION = "action"
-ACTION_VELOCITY = "action.velocity"
-IMAGE_PREFIX = "observation.image"
 
 
 class DatasetValidationError(ValueError):

@@ -35,8 +35,7 @@ from .velocity import chunk_velocity_labels
 
 logger = logging.getLogger(__name__)
 
-ACTION_VELOCITY = "action.velocity"
-ACTION_IS_PAD = "action_is_pad"
+from .features import ACTION_IS_PAD, ACTION_VELOCITY
 
 
 class MissingStatsError(RuntimeError):

@@ -14,8 +14,7 @@ from __future__ import annotations
 
 import functools
 
-ACTION = "action"
-ACTION_VELOCITY = "action.velocity"
+from .features import ACTION, ACTION_VELOCITY
 
 _MARK = "_act_velocity_wrapped"
 

@@ -33,7 +33,7 @@ from lerobot.processor.converters import batch_to_transition
 
 from .configuration_act_velocity import ACTVelocityConfig
 
-ACTION_VELOCITY = "action.velocity"
+from .features import ACTION_VELOCITY
 
 
 def batch_to_transition_keeping_velocity(batch: dict[str, Any]):
