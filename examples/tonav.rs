@@ -50,9 +50,15 @@ fn cli() -> Command {
                     Arg::new("task")
                         .long("task")
                         .value_parser(["drawer", "lamp", "toilet-lid", "all"])
-                        .default_value("all"),
+                        .default_value("all")
+                        .conflicts_with("scenario"),
                 )
-                .arg(Arg::new("scenario").long("scenario").value_name("FILE"))
+                .arg(
+                    Arg::new("scenario")
+                        .long("scenario")
+                        .value_name("FILE")
+                        .help("Run this scenario file instead of --task's"),
+                )
                 .arg(
                     Arg::new("seed")
                         .long("seed")
@@ -77,6 +83,7 @@ fn cli() -> Command {
                         .long("policy-latency-ms")
                         .value_name("MS")
                         .value_parser(clap::value_parser!(f64))
+                        .requires("policy")
                         .help("Deliver each ACT chunk MS after its observation (default: the measured forward time)"),
                 )
                 .arg(
@@ -102,9 +109,9 @@ fn cli() -> Command {
                 .arg(
                     Arg::new("seeds")
                         .long("seeds")
-                        .value_parser(clap::value_parser!(u64))
+                        .value_parser(clap::value_parser!(u64).range(1..))
                         .default_value("20")
-                        .help("Seeds per ablation cell"),
+                        .help("Seeds per ablation cell (at least 1)"),
                 )
                 .arg(
                     Arg::new("threads")
@@ -126,13 +133,13 @@ fn cli() -> Command {
                 .arg(
                     Arg::new("seconds")
                         .long("seconds")
-                        .value_parser(clap::value_parser!(f64))
+                        .value_parser(positive_finite)
                         .default_value("5"),
                 )
                 .arg(
                     Arg::new("rate")
                         .long("rate")
-                        .value_parser(clap::value_parser!(f64))
+                        .value_parser(positive_finite)
                         .default_value("220"),
                 ),
         )
@@ -148,6 +155,15 @@ fn cli() -> Command {
                 .arg(Arg::new("check").long("check").value_name("FILE")),
         )
         .subcommand(teleop_cli())
+}
+
+/// A number that is finite and > 0 (durations, rates).
+fn positive_finite(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        Ok(x) => Err(format!("{x} is not a finite number > 0")),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 /// `tonav teleop`: AVTF teleoperation (library: `tonav::teleop`).
@@ -169,7 +185,7 @@ fn teleop_cli() -> Command {
         .arg(Arg::new("position-only").long("position-only").action(ArgAction::SetTrue))
 }
 
-fn teleop_cmd(m: &ArgMatches) -> Result<bool, MissionError> {
+fn teleop_cmd(m: &ArgMatches, interrupt: &Arc<AtomicBool>) -> Result<bool, MissionError> {
     let task = m.get_one::<String>("task").map_or("all", String::as_str);
     let cmd = tonav::teleop::sim::TeleopCommand {
         tasks: TASKS
@@ -181,7 +197,7 @@ fn teleop_cmd(m: &ArgMatches) -> Result<bool, MissionError> {
         position_only: m.get_flag("position-only"),
         episodes: m.get_one::<usize>("episodes").copied().unwrap_or(10),
     };
-    match tonav::teleop::sim::run_command(&cmd, &mut |line| println!("{line}")) {
+    match tonav::teleop::sim::run_command_with(&cmd, &mut |line| println!("{line}"), interrupt) {
         Ok(()) => Ok(true),
         Err(e) => {
             eprintln!("error: {e}");
@@ -253,6 +269,14 @@ fn sim(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, MissionError> {
         plan: None,
     };
     let plot_dir = m.get_one::<String>("plot").map(PathBuf::from);
+    // Output places are checked before anything runs: a run's results are not lost to
+    // an output path that could never be written.
+    if let Some(dir) = &plot_dir {
+        check_output_dir(dir)?;
+    }
+    if let Some(path) = m.get_one::<String>("json") {
+        check_output_file(Path::new(path))?;
+    }
     let font = plot_dir.is_some() && plot::init_font();
     if plot_dir.is_some() && !font {
         eprintln!("warning: no TrueType font found (set TONAV_PLOT_FONT): plots without labels");
@@ -273,6 +297,7 @@ fn sim(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, MissionError> {
     // Loaded and checked against every scenario's camera before anything runs.
     let mut policy = policy::load(m, &scenarios(m)?)?;
     let mut reports: Vec<MissionReport> = Vec::new();
+    let mut output_errors: Vec<MissionError> = Vec::new();
     for scenario in scenarios(m)? {
         let mut options = options.clone();
         let planner_line = match &model {
@@ -310,11 +335,19 @@ fn sim(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, MissionError> {
             interrupt,
         )?;
         if let Some(dir) = &plot_dir {
-            plot::plot_run(&run, dir, font).map_err(|e| MissionError::Io {
-                path: dir.display().to_string(),
-                message: e.to_string(),
-            })?;
-            if !quiet {
+            // A plot that fails (the disk filled up, the directory went away) is reported
+            // at the end; the tables, the other tasks and --json still come.
+            if let Err(e) = plot::plot_run(&run, dir, font) {
+                eprintln!(
+                    "error: plots of {} into {}: {e}",
+                    run.report.task,
+                    dir.display()
+                );
+                output_errors.push(MissionError::Io {
+                    path: dir.display().to_string(),
+                    message: e.to_string(),
+                });
+            } else if !quiet {
                 println!(
                     "plots written to {}/{}_*.png",
                     dir.display(),
@@ -348,7 +381,46 @@ fn sim(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, MissionError> {
         reports.iter().filter(|r| r.success).count(),
         reports.len()
     );
-    Ok(ok)
+    match output_errors.into_iter().next() {
+        Some(e) => Err(e),
+        None => Ok(ok),
+    }
+}
+
+/// `dir` exists as a directory (created if missing) in which a file can be written.
+fn check_output_dir(dir: &Path) -> Result<(), MissionError> {
+    let err = |message: String| MissionError::Io {
+        path: dir.display().to_string(),
+        message,
+    };
+    std::fs::create_dir_all(dir).map_err(|e| err(format!("cannot create the directory: {e}")))?;
+    let probe = dir.join(format!(".tonav-write-check-{}", std::process::id()));
+    std::fs::write(&probe, b"").map_err(|e| err(format!("cannot write into it: {e}")))?;
+    std::fs::remove_file(&probe).map_err(|e| err(e.to_string()))
+}
+
+/// `path` can be written: not a directory, in an existing directory that takes files.
+fn check_output_file(path: &Path) -> Result<(), MissionError> {
+    if path.is_dir() {
+        return Err(MissionError::Io {
+            path: path.display().to_string(),
+            message: "is a directory".into(),
+        });
+    }
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !parent.is_dir() {
+        return Err(MissionError::Io {
+            path: path.display().to_string(),
+            message: format!("the directory {} does not exist", parent.display()),
+        });
+    }
+    check_output_dir(parent).map_err(|e| MissionError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })
 }
 
 #[cfg(feature = "ppcot")]
@@ -390,13 +462,8 @@ mod policy {
         m: &ArgMatches,
         scenarios: &[Scenario],
     ) -> Result<Option<ActSource>, MissionError> {
+        // (`--policy-latency-ms` requires `--policy`: clap refuses it alone.)
         let Some(dir) = m.get_one::<String>("policy") else {
-            if m.get_one::<f64>("policy-latency-ms").is_some() {
-                return Err(MissionError::config(
-                    "--policy-latency-ms",
-                    "only used with --policy DIR",
-                ));
-            }
             return Ok(None);
         };
         let latency = match m.get_one::<f64>("policy-latency-ms") {
@@ -499,7 +566,7 @@ fn config_cmd(m: &ArgMatches) -> Result<bool, MissionError> {
     ))
 }
 
-fn bench_cmd(m: &ArgMatches) -> Result<bool, MissionError> {
+fn bench_cmd(m: &ArgMatches, interrupt: &Arc<AtomicBool>) -> Result<bool, MissionError> {
     let seconds = m.get_one::<f64>("seconds").copied().unwrap_or(5.0);
     let rate = m.get_one::<f64>("rate").copied().unwrap_or(220.0);
     let scenario =
@@ -507,11 +574,16 @@ fn bench_cmd(m: &ArgMatches) -> Result<bool, MissionError> {
             path: "drawer.toml".into(),
             message: e.to_string(),
         })?;
-    let report = bench::bench_loop(&scenario, rate, seconds).map_err(|e| MissionError::Io {
-        path: "bench-loop".into(),
-        message: e.to_string(),
-    })?;
+    let report =
+        bench::bench_loop(&scenario, rate, seconds, interrupt).map_err(|e| MissionError::Io {
+            path: "bench-loop".into(),
+            message: e.to_string(),
+        })?;
     bench::print_report(rate, &report);
+    if interrupt.load(Ordering::Relaxed) {
+        eprintln!("interrupted: the base was sent a zero twist");
+        return Ok(false);
+    }
     Ok(true)
 }
 
@@ -520,7 +592,8 @@ fn main() -> ExitCode {
     let interrupt = Arc::new(AtomicBool::new(false));
     {
         // Ctrl-C: the mission loop sees the flag at its next tick, commands zero twist,
-        // holds the arm where it is, and reports the interruption.
+        // holds the arm where it is, and reports the interruption; teleoperation and
+        // bench-loop stop within a cycle too (a recording keeps its finished episodes).
         let flag = Arc::clone(&interrupt);
         if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)) {
             eprintln!("warning: no Ctrl-C handler ({e})");
@@ -528,10 +601,10 @@ fn main() -> ExitCode {
     }
     let result = match matches.subcommand() {
         Some(("sim", m)) => sim(m, &interrupt),
-        Some(("bench-loop", m)) => bench_cmd(m),
+        Some(("bench-loop", m)) => bench_cmd(m, &interrupt),
         Some(("robot", m)) => robot::run(m, &interrupt),
         Some(("config", m)) => config_cmd(m),
-        Some(("teleop", m)) => teleop_cmd(m),
+        Some(("teleop", m)) => teleop_cmd(m, &interrupt),
         _ => Ok(false),
     };
     match result {
@@ -541,5 +614,78 @@ fn main() -> ExitCode {
             eprintln!("error: {e}");
             ExitCode::from(2)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::cli;
+
+    fn refused(args: &[&str]) -> String {
+        match cli().try_get_matches_from(args) {
+            Ok(_) => panic!("{args:?} was accepted"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn output_places_that_cannot_be_written_are_refused_up_front() {
+        use std::path::Path;
+        let dir = std::env::temp_dir().join(format!("tonav-out-check-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("existing.txt");
+        std::fs::write(&file, "x").unwrap();
+        // `--plot FILE` where FILE is a file: refused before the run, not after it.
+        assert!(super::check_output_dir(&file).is_err());
+        super::check_output_dir(&dir.join("plots")).unwrap();
+        assert!(dir.join("plots").is_dir());
+        assert!(super::check_output_file(&dir).is_err());
+        assert!(super::check_output_file(&dir.join("missing/report.json")).is_err());
+        super::check_output_file(&dir.join("report.json")).unwrap();
+        super::check_output_file(Path::new("report.json")).unwrap();
+        assert!(
+            !dir.join("report.json").exists(),
+            "the check writes nothing"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn bench_loop_stops_at_once_on_ctrl_c() {
+        use std::sync::Arc;
+        use std::sync::atomic::AtomicBool;
+        let scenario =
+            tonav::hw::sim::Scenario::from_file(super::scenario_dir().join("drawer.toml")).unwrap();
+        let interrupt = Arc::new(AtomicBool::new(true));
+        // 20 s (4400 steps) asked for, interrupted from the start: it ends at once.
+        let report = super::bench::bench_loop(&scenario, 220.0, 20.0, &interrupt).unwrap();
+        assert!(report.steps <= 1, "{report:?}");
+    }
+
+    #[test]
+    fn meaningless_arguments_are_refused_not_ignored() {
+        assert!(refused(&["tonav", "sim", "--ablate", "--seeds", "0"]).contains("--seeds"));
+        for bad in ["nan", "0", "-1", "inf"] {
+            for flag in ["--seconds", "--rate"] {
+                let e = refused(&["tonav", "bench-loop", &format!("{flag}={bad}")]);
+                assert!(e.contains(flag), "{e}");
+            }
+        }
+        let both = refused(&["tonav", "sim", "--task", "lamp", "--scenario", "x.toml"]);
+        assert!(both.contains("--scenario"), "{both}");
+        let alone = refused(&["tonav", "sim", "--policy-latency-ms", "50"]);
+        assert!(alone.contains("--policy"), "{alone}");
+        // What stays valid.
+        cli()
+            .try_get_matches_from(["tonav", "sim", "--scenario", "x.toml"])
+            .unwrap();
+        cli()
+            .try_get_matches_from(["tonav", "bench-loop", "--seconds", "0.5"])
+            .unwrap();
+        cli()
+            .try_get_matches_from(["tonav", "sim", "--ablate", "--seeds", "1"])
+            .unwrap();
     }
 }

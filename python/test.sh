@@ -19,20 +19,27 @@ VENV="${TONAV_VENV:-python/.venv}"
 PLUGIN=python/lerobot_policy_act_velocity
 REQUIREMENTS=python/requirements-ci.txt
 
+# The first Python 3.12 that runs: python3.12 on the PATH (a pyenv shim there may
+# exist without 3.12 being selected, so each candidate is tried), then pyenv's 3.12.x.
 find_python312() {
+    local candidates=()
     if command -v python3.12 >/dev/null 2>&1; then
-        command -v python3.12
-        return
+        candidates+=("$(command -v python3.12)")
     fi
     if command -v pyenv >/dev/null 2>&1; then
-        local candidate
-        for candidate in $(ls -d "$(pyenv root)"/versions/3.12*/bin/python 2>/dev/null | sort -V -r); do
-            if [ -x "$candidate" ]; then
-                echo "$candidate"
-                return
-            fi
-        done
+        local root
+        root="$(pyenv root)"
+        while IFS= read -r c; do
+            candidates+=("$c")
+        done < <(ls -d "$root"/versions/3.12*/bin/python 2>/dev/null | sort -V -r)
     fi
+    local c
+    for c in "${candidates[@]}"; do
+        if "$c" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' >/dev/null 2>&1; then
+            echo "$c"
+            return
+        fi
+    done
     return 1
 }
 

@@ -215,4 +215,44 @@ fn configuration_round_trips_and_bad_fields_are_named() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("approach.ready_dwell_s"), "{err}");
+    // Gains the Piper's MIT frame cannot carry are refused at load (they used to pass
+    // `config --check` and abort the mission after the approach).
+    let mut big_kp = MissionConfig::default();
+    big_kp.manipulation.kp = 1e9;
+    let mut big_kd = MissionConfig::default();
+    big_kd.manipulation.kd = 6.0;
+    for (c, field) in [(big_kp, "manipulation.kp"), (big_kd, "manipulation.kd")] {
+        let err = MissionConfig::from_toml_str(&c.to_toml_string().unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(field), "{err}");
+    }
+    // A stand-off beyond the arm's reach is refused, its number printed short.
+    let mut far = MissionConfig::default();
+    far.approach.stand_off_m = Some(1e300);
+    let err = far.validate().unwrap_err().to_string();
+    assert!(
+        err.contains("approach.stand_off_m") && err.contains("1e300"),
+        "{err}"
+    );
+    far.approach.stand_off_m = Some(3.0);
+    assert!(far.validate().is_err());
+    let err = MissionConfig::default()
+        .approach
+        .to_config(Some(3.0))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("manipulation.stand_off_m"), "{err}");
+    // Read from a file, every error names the file (it used to say "(file)").
+    let path = std::env::temp_dir().join(format!("tonav-bad-config-{}.toml", std::process::id()));
+    for (text, field) in [
+        (bad.as_str(), "manipulation.kp"),
+        ("[approach\n", "TOML parse error"),
+    ] {
+        std::fs::write(&path, text).unwrap();
+        let err = MissionConfig::from_path(&path).unwrap_err().to_string();
+        assert!(err.contains(&path.display().to_string()), "{err}");
+        assert!(err.contains(field) && !err.contains("(file)"), "{err}");
+    }
+    std::fs::remove_file(&path).ok();
 }

@@ -9,7 +9,7 @@ use tonav::hw::sim::Scenario;
 use tonav::hw::sim::{Sim, SimCamera};
 use tonav::hw::{Arm, Tick};
 use tonav::policy::dataset::{Dataset, velocity_labels};
-use tonav::teleop::sim::{OperatorConfig, run_sim_episode};
+use tonav::teleop::sim::{OperatorConfig, run_sim_episode, run_sim_episode_with};
 use tonav::teleop::{Recording, TeleopConfig, TeleopError, World, run_session};
 
 fn drawer() -> Scenario {
@@ -177,5 +177,80 @@ fn stopping_a_recording_session_never_loses_the_recorder_result() {
         let (rec, _frames) = result.recording.expect("the recording is handed back");
         writer = Some(rec.writer);
     }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn ctrl_c_during_a_recording_keeps_every_finished_episode() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let scenario = drawer();
+    let dir = std::env::temp_dir().join(format!("tonav-teleop-sigint-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let spec = tonav::policy::dataset::DatasetSpec::piper_arm(30, Some((160, 120)));
+    let writer = tonav::policy::dataset::DatasetWriter::create(&dir, spec).unwrap();
+    let fast = OperatorConfig {
+        speed: 4.0,
+        ..OperatorConfig::default()
+    };
+    let config = TeleopConfig::coupled();
+    let ep = run_sim_episode(&scenario, 0, &config, &fast, Some(writer)).unwrap();
+    let (_, frames) = ep.recorded.unwrap();
+    // Interrupted at different moments of the next episode (each time on a writer
+    // reopened from disk, as a new `tonav teleop --record` run would).
+    for (k, after_ms) in [5_u64, 60, 150, 320, 700].into_iter().enumerate() {
+        let writer = tonav::policy::dataset::DatasetWriter::open(&dir).unwrap();
+        let interrupt = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&interrupt);
+        let stopper = std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(after_ms));
+            flag.store(true, Ordering::Relaxed);
+        });
+        let r = run_sim_episode_with(
+            &scenario,
+            k as u64,
+            &config,
+            &fast,
+            Some(writer),
+            &interrupt,
+        );
+        stopper.join().unwrap();
+        assert!(
+            matches!(r, Err(TeleopError::Interrupted)),
+            "after {after_ms} ms: {r:?}"
+        );
+        let d = Dataset::open(&dir).unwrap();
+        assert_eq!(d.info().total_episodes, 1, "after {after_ms} ms");
+        assert_eq!(d.read_episode(0).unwrap().frames.len() as u64, frames);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn coupled_and_position_only_demonstrations_never_mix_in_one_dataset() {
+    use tonav::teleop::sim::{COUPLED, TELEOP_MODE_KEY, open_recording};
+    let dir = std::env::temp_dir().join(format!("tonav-teleop-modes-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let spec = || tonav::policy::dataset::DatasetSpec::piper_arm(30, None);
+    let mut lines = Vec::new();
+    let w = open_recording(&dir, spec(), false, &mut |l| lines.push(l.to_owned())).unwrap();
+    assert_eq!(w.info().extra[TELEOP_MODE_KEY], COUPLED);
+    drop(w);
+    let d = Dataset::open(&dir).unwrap();
+    assert_eq!(d.info().extra[TELEOP_MODE_KEY], COUPLED);
+    // The same mode appends; the other is refused, naming the flag.
+    open_recording(&dir, spec(), false, &mut |l| lines.push(l.to_owned())).unwrap();
+    let err = open_recording(&dir, spec(), true, &mut |l| lines.push(l.to_owned())).unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            TeleopError::InvalidConfig {
+                what: "--position-only",
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(lines.is_empty(), "{lines:?}");
     std::fs::remove_dir_all(&dir).ok();
 }

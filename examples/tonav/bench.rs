@@ -3,6 +3,8 @@
 //! tonav-hw fixed-rate loop runner, in real time; prints the runner's statistics.
 
 use std::ops::ControlFlow;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use tonav::control::{AamConfig, AamController, Footprint, SafetyFilter, SafetyFilterConfig};
 use tonav::core::{BaseTwist, CameraMotion, TimeDelta};
@@ -32,7 +34,9 @@ pub(crate) fn bench_loop(
     scenario: &Scenario,
     rate_hz: f64,
     seconds: f64,
+    interrupt: &Arc<AtomicBool>,
 ) -> Result<LoopReport, Box<dyn std::error::Error>> {
+    let interrupt = Arc::clone(interrupt);
     let sim = Sim::new(scenario)?;
     let mut base = sim.base();
     let mut camera = sim.camera()?;
@@ -49,6 +53,11 @@ pub(crate) fn bench_loop(
     let mut last_frame = None;
     let mut frames = 0u64;
     let handle = FixedRateLoop::spawn(config, MonotonicClock::new(), move |_tick| {
+        if interrupt.load(Ordering::Relaxed) {
+            // Ctrl-C: stop the base and end the loop.
+            let _ = base.send_twist(&BaseTwist::ZERO);
+            return ControlFlow::Break(());
+        }
         let mut step = || -> Result<(), SimError> {
             sim.advance(period)?;
             let o = base.read_odometry()?;
@@ -74,9 +83,7 @@ pub(crate) fn bench_loop(
             Err(_) => ControlFlow::Break(()),
         }
     })?;
-    let report = handle.wait()?;
-    let _ = BaseTwist::ZERO;
-    Ok(report)
+    Ok(handle.wait()?)
 }
 
 /// Prints a loop report.

@@ -7,7 +7,9 @@
 //! (`approach.stand_off_m`) and says why.
 
 use serde::{Deserialize, Serialize};
-use tonav_control::{AamConfig, ImpedanceGains, ImpedanceMode, SafetyFilterConfig, SubgoalConfig};
+use tonav_control::{
+    AamConfig, ImpedanceGains, ImpedanceMode, MitRanges, SafetyFilterConfig, SubgoalConfig,
+};
 use tonav_core::{JointVector, TimeDelta};
 use tonav_filter::{DelayMode, FilterConfig};
 use tonav_policy::executor::ExecutorConfig;
@@ -25,13 +27,23 @@ fn secs(field: &str, s: f64) -> Result<TimeDelta, MissionError> {
     TimeDelta::from_secs_f64(s).map_err(|e| MissionError::config(field, e.to_string()))
 }
 
+/// `v` for an error message: as written for ordinary magnitudes, in scientific notation
+/// beyond them (`1e300`, not three hundred digits).
+fn short_number(v: f64) -> String {
+    if v.is_finite() && v != 0.0 && !(1e-4..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        v.to_string()
+    }
+}
+
 fn positive(field: &str, v: f64) -> Result<(), MissionError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
         Err(MissionError::config(
             field,
-            format!("must be finite and > 0, got {v}"),
+            format!("must be finite and > 0, got {}", short_number(v)),
         ))
     }
 }
@@ -42,7 +54,7 @@ fn non_negative(field: &str, v: f64) -> Result<(), MissionError> {
     } else {
         Err(MissionError::config(
             field,
-            format!("must be finite and >= 0, got {v}"),
+            format!("must be finite and >= 0, got {}", short_number(v)),
         ))
     }
 }
@@ -398,10 +410,22 @@ impl ApproachSettings {
     pub fn to_config(&self, task_stand_off_m: Option<f64>) -> Result<AamConfig, MissionError> {
         positive("approach.timeout_s", self.timeout_s)?;
         positive("approach.max_safe_stop_s", self.max_safe_stop_s)?;
-        let stand_off_m = self
-            .stand_off_m
-            .or(task_stand_off_m)
-            .unwrap_or(tonav_control::DEFAULT_STAND_OFF_M);
+        let (field, stand_off_m) = match (self.stand_off_m, task_stand_off_m) {
+            (Some(d), _) => ("approach.stand_off_m", d),
+            (None, Some(d)) => ("manipulation.stand_off_m (the scenario's)", d),
+            (None, None) => ("approach.stand_off_m", tonav_control::DEFAULT_STAND_OFF_M),
+        };
+        // From farther than the arm reaches, Ready would be reached and the task fail.
+        let reach = tonav_control::PIPER_REACH_M;
+        if !(stand_off_m.is_finite() && stand_off_m > 0.0 && stand_off_m <= reach) {
+            return Err(MissionError::config(
+                field,
+                format!(
+                    "must be in (0, {reach}] m, the Piper's reach, got {}",
+                    short_number(stand_off_m)
+                ),
+            ));
+        }
         let c = AamConfig {
             stand_off_m,
             align_exit_eu: self.align_exit_eu,
@@ -587,8 +611,20 @@ impl ManipulationSettings {
     /// # Errors
     /// [`MissionError::Config`] for a negative or non-finite gain.
     pub fn gains(&self) -> Result<ImpedanceGains<6>, MissionError> {
-        non_negative("manipulation.kp", self.kp)?;
-        non_negative("manipulation.kd", self.kd)?;
+        // Within what the Piper's MIT frame can carry, so that a bad gain is refused
+        // when the configuration loads, not after the approach.
+        let ranges = MitRanges::PIPER;
+        for (field, value, max, unit) in [
+            ("manipulation.kp", self.kp, ranges.kp_max, "N·m/rad"),
+            ("manipulation.kd", self.kd, ranges.kd_max, "N·m·s/rad"),
+        ] {
+            if !(value.is_finite() && (0.0..=max).contains(&value)) {
+                return Err(MissionError::config(
+                    field,
+                    format!("must be in [0, {max}] {unit} (the Piper's MIT range), got {value}"),
+                ));
+            }
+        }
         Ok(ImpedanceGains {
             kp: JointVector::repeat(self.kp),
             kd: JointVector::repeat(self.kd),
@@ -651,6 +687,9 @@ pub struct MissionConfig {
     pub manipulation: ManipulationSettings,
 }
 
+/// The field a TOML error names when it concerns the text as a whole.
+const TEXT: &str = "(TOML text)";
+
 impl MissionConfig {
     /// Parses and validates a configuration file's text.
     ///
@@ -658,7 +697,7 @@ impl MissionConfig {
     /// [`MissionError::Config`] naming the field (a parse error names the line and key).
     pub fn from_toml_str(text: &str) -> Result<Self, MissionError> {
         let c: Self =
-            toml::from_str(text).map_err(|e| MissionError::config("(file)", e.to_string()))?;
+            toml::from_str(text).map_err(|e| MissionError::config(TEXT, e.to_string()))?;
         c.validate()?;
         Ok(c)
     }
@@ -673,7 +712,19 @@ impl MissionConfig {
             path: path.display().to_string(),
             message: e.to_string(),
         })?;
-        Self::from_toml_str(&text)
+        // Name the file in every error: the parse error in place of the text, a bad
+        // field before its dotted path.
+        Self::from_toml_str(&text).map_err(|e| match e {
+            MissionError::Config { field, reason } => MissionError::Config {
+                field: if field == TEXT {
+                    path.display().to_string()
+                } else {
+                    format!("{}: {field}", path.display())
+                },
+                reason,
+            },
+            other => other,
+        })
     }
 
     /// The configuration as TOML text (what `tonav config --print-default` prints).
@@ -681,7 +732,7 @@ impl MissionConfig {
     /// # Errors
     /// [`MissionError::Config`] if serialisation fails (it does not for valid values).
     pub fn to_toml_string(&self) -> Result<String, MissionError> {
-        toml::to_string(self).map_err(|e| MissionError::config("(file)", e.to_string()))
+        toml::to_string(self).map_err(|e| MissionError::config(TEXT, e.to_string()))
     }
 
     /// Checks every value.
@@ -731,9 +782,6 @@ impl MissionConfig {
         non_negative("perception.obstacle_radius_m", p.obstacle_radius_m)?;
         self.filter.to_config()?;
         self.subgoal.to_config()?;
-        if let Some(d) = self.approach.stand_off_m {
-            positive("approach.stand_off_m", d)?;
-        }
         self.approach.to_config(None)?;
         self.safety.to_config()?;
         self.manipulation.gains()?;

@@ -798,6 +798,8 @@ where
     M: Monitor,
 {
     config.validate()?;
+    // The task's stand-off too, before anything moves (not at the approach).
+    config.approach.to_config(task.stand_off_m)?;
     let intrinsics = robot.camera.intrinsics();
     let start = pacer.now();
     let filter = EgoMotionKf::new(config.filter.to_config()?, start)

@@ -72,6 +72,10 @@ pub enum TeleopError {
     /// A simulator error outside the arm traits (building or stepping a world).
     #[error("simulator: {0}")]
     Sim(String),
+    /// The session was interrupted (Ctrl-C); a recording's partial episode is discarded,
+    /// the episodes finished before it stay in the dataset.
+    #[error("interrupted")]
+    Interrupted,
 }
 
 /// Settings of a teleoperation session.
@@ -364,6 +368,10 @@ where
         None => None,
     };
     let control_loop = control.wait()?;
+    let interrupted = matches!(
+        log.lock().unwrap_or_else(PoisonError::into_inner).1,
+        Some(TeleopError::Interrupted)
+    );
     let (recording, record_loop) = match recorder {
         Some(h) => {
             // The recorder's own flag, not the loop's: its next step sees it, records
@@ -377,7 +385,7 @@ where
                 .unwrap_or_else(PoisonError::into_inner)
                 .take()
                 .ok_or_else(|| TeleopError::Sim("recorder ended without a result".into()))?;
-            if frames > 0 {
+            if frames > 0 && !interrupted {
                 rec.writer.finish_episode()?;
             } else {
                 rec.writer.discard_episode();

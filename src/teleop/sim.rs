@@ -12,6 +12,8 @@
 //! simulated trajectory.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use tonav_core::{JointVector, TimeDelta, Timestamp};
 use tonav_hw::sim::{JointTrajectory, Scenario, Sim, SimArm, SimCamera};
@@ -65,10 +67,14 @@ pub struct SimTeleopWorld {
     start: Timestamp,
     end_s: f64,
     cycles: u64,
+    interrupt: Arc<AtomicBool>,
 }
 
 impl World for SimTeleopWorld {
     fn before_tick(&mut self, _tick: &Tick) -> Result<bool, TeleopError> {
+        if self.interrupt.load(Ordering::Relaxed) {
+            return Err(TeleopError::Interrupted);
+        }
         let cycles = i64::try_from(self.cycles).unwrap_or(i64::MAX);
         let offset = TimeDelta::from_nanos(self.period.as_nanos().saturating_mul(cycles));
         let deadline = self.start.saturating_add(offset);
@@ -130,6 +136,24 @@ pub fn run_sim_episode(
     operator: &OperatorConfig,
     writer: Option<DatasetWriter>,
 ) -> Result<SimEpisode, TeleopError> {
+    let never = Arc::new(AtomicBool::new(false));
+    run_sim_episode_with(scenario, seed, config, operator, writer, &never)
+}
+
+/// As [`run_sim_episode`], stopping within a control cycle once `interrupt` is set
+/// (Ctrl-C): [`TeleopError::Interrupted`], the episode being recorded discarded and the
+/// dataset's finished episodes kept.
+///
+/// # Errors
+/// As [`run_sim_episode`]; [`TeleopError::Interrupted`].
+pub fn run_sim_episode_with(
+    scenario: &Scenario,
+    seed: u64,
+    config: &TeleopConfig,
+    operator: &OperatorConfig,
+    writer: Option<DatasetWriter>,
+    interrupt: &Arc<AtomicBool>,
+) -> Result<SimEpisode, TeleopError> {
     if !(operator.speed.is_finite() && operator.speed > 0.0 && operator.settle_s >= 0.0) {
         return Err(TeleopError::InvalidConfig {
             what: "operator",
@@ -164,6 +188,7 @@ pub fn run_sim_episode(
         period,
         end_s,
         cycles: 0,
+        interrupt: Arc::clone(interrupt),
     };
     let recording = match writer {
         Some(writer) => Some(Recording {
@@ -218,6 +243,20 @@ pub struct TeleopCommand {
 /// # Errors
 /// Scenario, simulator and recording errors.
 pub fn run_command(cmd: &TeleopCommand, out: &mut dyn FnMut(&str)) -> Result<(), TeleopError> {
+    run_command_with(cmd, out, &Arc::new(AtomicBool::new(false)))
+}
+
+/// As [`run_command`], stopping within a control cycle once `interrupt` is set (Ctrl-C)
+/// with [`TeleopError::Interrupted`]: the episode being recorded is discarded, those
+/// finished before stay in the dataset.
+///
+/// # Errors
+/// As [`run_command`]; [`TeleopError::Interrupted`].
+pub fn run_command_with(
+    cmd: &TeleopCommand,
+    out: &mut dyn FnMut(&str),
+    interrupt: &Arc<AtomicBool>,
+) -> Result<(), TeleopError> {
     for (name, file) in &cmd.tasks {
         let scenario = Scenario::from_file(file).map_err(sim_err)?;
         for speed in [1.0, 2.0] {
@@ -230,7 +269,14 @@ pub fn run_command(cmd: &TeleopCommand, out: &mut dyn FnMut(&str)) -> Result<(),
                 ("coupled", TeleopConfig::coupled()),
                 ("position-only", TeleopConfig::position_only()),
             ] {
-                let ep = run_sim_episode(&scenario, scenario.seed, &config, &operator, None)?;
+                let ep = run_sim_episode_with(
+                    &scenario,
+                    scenario.seed,
+                    &config,
+                    &operator,
+                    None,
+                    interrupt,
+                )?;
                 out(&format!("{name} {speed}x {mode:>13}: {}", ep.stats));
             }
         }
@@ -245,17 +291,18 @@ pub fn run_command(cmd: &TeleopCommand, out: &mut dyn FnMut(&str)) -> Result<(),
                 .and_then(|s| s.camera())
                 .map(|c| tonav_hw::RgbdCamera::intrinsics(&c).size())
                 .map_err(sim_err)?;
-            let mut writer = if root.join("meta/info.json").exists() {
-                DatasetWriter::open(&root)?
-            } else {
-                DatasetWriter::create(
-                    &root,
-                    DatasetSpec::piper_arm(config.record_rate_hz, Some((w, h))),
-                )?
-            };
+            let spec = DatasetSpec::piper_arm(config.record_rate_hz, Some((w, h)));
+            let mut writer = open_recording(&root, spec, cmd.position_only, out)?;
             for e in 0..cmd.episodes {
                 let operator = OperatorConfig::default();
-                let ep = run_sim_episode(&scenario, e as u64, &config, &operator, Some(writer))?;
+                let ep = run_sim_episode_with(
+                    &scenario,
+                    e as u64,
+                    &config,
+                    &operator,
+                    Some(writer),
+                    interrupt,
+                )?;
                 let (w, frames) = ep
                     .recorded
                     .ok_or_else(|| TeleopError::Sim("recording lost".into()))?;
@@ -278,6 +325,59 @@ pub fn run_command(cmd: &TeleopCommand, out: &mut dyn FnMut(&str)) -> Result<(),
         }
     }
     Ok(())
+}
+
+/// The `meta/info.json` key under which a `tonav teleop --record` dataset notes how its
+/// demonstrations were teleoperated: [`COUPLED`] or [`POSITION_ONLY`].
+pub const TELEOP_MODE_KEY: &str = "tonav_teleop_mode";
+/// [`TELEOP_MODE_KEY`] of velocity-coupled demonstrations (the paper's AVTF).
+pub const COUPLED: &str = "coupled";
+/// [`TELEOP_MODE_KEY`] of position-only demonstrations (`--position-only`, kd = 0).
+pub const POSITION_ONLY: &str = "position_only";
+
+/// The dataset at `root` to append demonstrations of one mode to: created from `spec`
+/// with the mode noted under [`TELEOP_MODE_KEY`] if `root` holds none, else opened. A
+/// dataset of the other mode is refused, so that the two never mix under one task
+/// string; one recorded before the mode was noted is appended to with a note sent to
+/// `out`.
+///
+/// # Errors
+/// [`TeleopError::InvalidConfig`] for a dataset of the other mode; dataset errors.
+pub fn open_recording(
+    root: &Path,
+    mut spec: DatasetSpec,
+    position_only: bool,
+    out: &mut dyn FnMut(&str),
+) -> Result<DatasetWriter, TeleopError> {
+    let mode = if position_only {
+        POSITION_ONLY
+    } else {
+        COUPLED
+    };
+    if !root.join("meta/info.json").exists() {
+        spec.extra.insert(TELEOP_MODE_KEY.to_owned(), mode.into());
+        return Ok(DatasetWriter::create(root, spec)?);
+    }
+    let writer = DatasetWriter::open(root)?;
+    match writer.info().extra.get(TELEOP_MODE_KEY).map(|v| v.as_str()) {
+        Some(Some(m)) if m == mode => {}
+        Some(found) => {
+            return Err(TeleopError::InvalidConfig {
+                what: "--position-only",
+                why: format!(
+                    "{} holds {} demonstrations; record {mode} ones into another directory",
+                    root.display(),
+                    found.unwrap_or("unknown")
+                ),
+            });
+        }
+        None => out(&format!(
+            "note: {} does not say how its demonstrations were teleoperated (recorded \
+             before the mode was noted); appending {mode} ones",
+            root.display()
+        )),
+    }
+    Ok(writer)
 }
 
 fn dir_size(dir: &Path) -> u64 {

@@ -18,9 +18,10 @@ use tonav_testkit::count_allocations as count;
 #[test]
 fn control_rate_paths_do_not_allocate() {
     // The counter itself works: a Vec allocates.
-    let (v, n) = count(|| vec![1u8; 16]);
-    assert_eq!(v.len(), 16);
-    assert!(n >= 1, "the counting allocator missed an allocation");
+    assert!(
+        tonav_testkit::counter_self_check() >= 1,
+        "the counting allocator missed an allocation"
+    );
 
     // Impedance: torque, driver commands, and the non-finite error path.
     let ctl = ImpedanceController::new(

@@ -68,7 +68,6 @@ fn no_heap_allocation_in_any_mode() {
 
 #[test]
 fn the_counter_does_count() {
-    let (v, allocations) = count(|| vec![1u8; 16]);
-    assert_eq!(v.len(), 16);
-    assert!(allocations >= 1);
+    // In release builds too (`cargo test --release`), where a plain `vec!` is elided.
+    assert!(tonav_testkit::counter_self_check() >= 1);
 }

@@ -355,6 +355,8 @@ fn firmware_versions_parse_like_the_sdk() {
     let g = golden();
     for case in g["firmware_version"].as_array().unwrap() {
         let mut asm = FirmwareAssembler::default();
+        // What the driver keeps: the first complete version `push` returns.
+        let mut completed = None;
         for chunk in case["chunks"].as_array().unwrap() {
             let bytes: Vec<u8> = chunk
                 .as_array()
@@ -362,17 +364,19 @@ fn firmware_versions_parse_like_the_sdk() {
                 .iter()
                 .map(|b| b.as_u64().unwrap() as u8)
                 .collect();
-            asm.push(&bytes);
+            completed = completed.or(asm.push(&bytes));
         }
-        let ours = asm.version().map(|v| v.to_string());
         let sdk = case["version"].as_str().map(str::to_owned);
+        assert_eq!(completed.map(|v| v.to_string()), sdk, "completed: {case}");
+        let ours = asm.version().map(|v| v.to_string());
         if sdk.as_deref() == Some("S-V1.8-1") && ours.as_deref() == Some("S-V1.8-10") {
             // Deliberate difference: the SDK keeps 8 bytes after "S-V" and truncates.
             continue;
         }
         assert_eq!(ours, sdk, "{case}");
     }
-    // Deliberate difference: the SDK keeps 8 bytes, so it would read S-V1.8-10 as S-V1.8-1.
+    // Deliberate difference of `parse` (not of the assembler, which completes on the
+    // SDK's 8-byte field): the SDK keeps 8 bytes, so it would read S-V1.8-10 as S-V1.8-1.
     assert_eq!(
         FirmwareVersion::parse(b"S-V1.8-10 "),
         Some(FirmwareVersion::new(1, 8, 10))

@@ -87,6 +87,12 @@ fn bad_values_are_rejected_naming_the_field() {
             "manipulation.waypoints[2].t_s",
         ),
         ("query = \"the drawer\"", "query = \" \"", "task.query"),
+        // A query the segmenter would never match (it used to burn the approach timeout).
+        (
+            "query = \"the drawer\"",
+            "query = \"the drawr\"",
+            "task.query",
+        ),
         (
             "size_m = [6.0, 5.0]",
             "size_m = [6.0, -5.0]",
@@ -114,6 +120,17 @@ fn bad_values_are_rejected_naming_the_field() {
         ),
         ("query = \"the drawer\"\n", "", "query"),
         ("kp = 8.0", "kp = \"eight\"", "kp"),
+        // Extra keys on the field-less plan steps (they used to be ignored).
+        (
+            "{ step = \"approach\" }",
+            "{ step = \"approach\", metres = 1.0 }",
+            "metres",
+        ),
+        (
+            "{ step = \"stop\" }",
+            "{ step = \"stop\", speed = 2 }",
+            "speed",
+        ),
     ] {
         let err = Scenario::from_toml_str(&base.replacen(from, to, 1)).unwrap_err();
         let msg = field_of(err);

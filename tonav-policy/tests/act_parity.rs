@@ -287,6 +287,83 @@ fn an_act_velocity_checkpoint_declares_its_head() {
 }
 
 #[test]
+fn crafted_checkpoints_are_refused_before_they_are_read_or_allocated() {
+    use tonav_policy::act::{ActConfig, MAX_CAMERAS};
+    let text = std::fs::read_to_string(format!("{FIXTURE}/config.json")).unwrap();
+    let base: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let refused = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut v = base.clone();
+        edit(&mut v);
+        match ActConfig::from_json(&v.to_string()) {
+            Err(ActError::ConfigValue { key, .. }) => key,
+            other => panic!("accepted or another error: {other:?}"),
+        }
+    };
+    // More cameras than supported (they used to be cut silently to 8).
+    let key = refused(&|v| {
+        let cam = v["input_features"]["observation.images.front"].clone();
+        for i in 0..=MAX_CAMERAS {
+            v["input_features"][format!("observation.images.cam{i}")] = cam.clone();
+        }
+    });
+    assert_eq!(key, "input_features");
+    // Image and network sizes that would drive huge allocations.
+    let key = refused(&|v| {
+        v["input_features"]["observation.images.front"]["shape"] =
+            serde_json::json!([3, 100_000, 96]);
+    });
+    assert_eq!(key, "input_features.observation.images.front");
+    assert_eq!(
+        refused(&|v| v["chunk_size"] = 1_000_000_000_000_u64.into()),
+        "chunk_size"
+    );
+    assert_eq!(
+        refused(&|v| v["dim_feedforward"] = (1_u64 << 40).into()),
+        "dim_feedforward"
+    );
+    let key = refused(&|v| {
+        v["output_features"]["action"]["shape"] = serde_json::json!([1_u64 << 40]);
+    });
+    assert_eq!(key, "output_features.action.shape");
+
+    // A processor file that points outside the checkpoint directory.
+    let dir = checkpoint(
+        FIXTURE,
+        "crafted",
+        "model.safetensors.header.json",
+        None,
+        |_| {},
+    );
+    let pipeline = dir.join("policy_preprocessor.json");
+    let original = std::fs::read_to_string(&pipeline).unwrap();
+    let state_file = "policy_preprocessor_step_3_normalizer_processor.safetensors";
+    for outside in [
+        "../outside.safetensors",
+        "/etc/passwd",
+        "a/../../b.safetensors",
+    ] {
+        std::fs::write(&pipeline, original.replace(state_file, outside)).unwrap();
+        assert!(
+            matches!(
+                ActPolicy::load(&dir).unwrap_err(),
+                ActError::ConfigValue { key, .. } if key.contains("state_file")
+            ),
+            "{outside}"
+        );
+    }
+    std::fs::write(&pipeline, original).unwrap();
+    // A file over the size limit is refused before it is read.
+    let mut options = LoadOptions::default();
+    options.max_file_bytes = 1 << 10;
+    assert!(matches!(
+        ActPolicy::load_with(&dir, &options).unwrap_err(),
+        ActError::TooLarge { file, limit: 1024, .. } if file.ends_with("model.safetensors")
+    ));
+    ActPolicy::load(&dir).unwrap();
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
 fn wrong_observation_sizes_are_errors() {
     let dir = checkpoint(
         FIXTURE,

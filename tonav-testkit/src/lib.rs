@@ -11,9 +11,12 @@
 //!
 //! ```
 //! // Process-wide: every thread's allocations while the closure runs.
-//! let (v, n) = tonav_testkit::count_allocations(|| vec![1u8; 16]);
+//! // `black_box`: in release builds the optimiser may elide an allocation it can see through.
+//! let (v, n) = tonav_testkit::count_allocations(|| std::hint::black_box(vec![1u8; 16]));
 //! assert_eq!(v.len(), 16);
 //! assert!(n >= 1);
+//! // What every "allocates nothing" test checks first: the counter counts.
+//! assert!(tonav_testkit::counter_self_check() >= 1);
 //!
 //! // Only the calling thread's: for tests that run beside other tests.
 //! let (sum, n) = tonav_testkit::count_thread_allocations(|| (1..=4u32).sum::<u32>());
@@ -104,6 +107,15 @@ pub fn count_thread_allocations<R>(f: impl FnOnce() -> R) -> (R, usize) {
     (r, thread_allocations() - before)
 }
 
+/// The allocations the calling thread makes for one small `Vec` kept alive through
+/// [`std::hint::black_box`], so that the optimiser cannot elide it (it elides a plain
+/// `vec![1u8; 16]` in release builds): at least 1 when the counter works. The
+/// self-check of every "allocates nothing" test, in debug and release alike.
+#[must_use]
+pub fn counter_self_check() -> usize {
+    count_thread_allocations(|| drop(std::hint::black_box(vec![1u8; 16]))).1
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -112,10 +124,11 @@ mod tests {
 
     #[test]
     fn an_allocating_closure_is_counted() {
-        let (v, n) = count_thread_allocations(|| vec![1u8; 16]);
+        let (v, n) = count_thread_allocations(|| std::hint::black_box(vec![1u8; 16]));
         assert_eq!(v.len(), 16);
         assert!(n >= 1, "the allocation was missed");
-        let (v, n) = count_allocations(|| vec![0u64; 16]);
+        assert!(counter_self_check() >= 1);
+        let (v, n) = count_allocations(|| std::hint::black_box(vec![0u64; 16]));
         assert_eq!(v.len(), 16);
         assert!(n >= 1, "the allocation was missed process-wide");
     }

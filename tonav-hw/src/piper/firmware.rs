@@ -55,7 +55,8 @@ impl FirmwareVersion {
 
     /// The version and whether a byte follows its patch number (so no digit can follow).
     fn parse_inner(bytes: &[u8]) -> Option<(Self, bool)> {
-        let start = bytes.windows(3).position(|w| w == b"S-V")? + 3;
+        let field = bytes.windows(3).position(|w| w == b"S-V")?;
+        let start = field + 3;
         let mut rest = &bytes[start..];
         let mut number = |sep: Option<u8>| -> Option<u16> {
             let n = rest.iter().take_while(|b| b.is_ascii_digit()).count();
@@ -78,8 +79,12 @@ impl FirmwareVersion {
         let major = number(Some(b'.'))?;
         let minor = number(Some(b'-'))?;
         let patch = number(None)?;
-        let terminated = !rest.is_empty();
-        Some((Self::new(major, minor, patch), terminated))
+        // Complete once a byte follows the patch digits, or once the 8-byte field that
+        // starts at `S-V` is in: piper_sdk's `GetPiperFirmwareVersion` returns exactly
+        // those 8 bytes, and a reply may end with them (`S-V1.6-3` in one frame).
+        let end = bytes.len() - rest.len();
+        let complete = !rest.is_empty() || end - field >= FIRMWARE_FIELD_LEN;
+        Some((Self::new(major, minor, patch), complete))
     }
 
     /// The protocol band of this version.
@@ -159,6 +164,10 @@ impl TorqueScaling {
     }
 }
 
+/// Length of the firmware version field that starts at `S-V`, bytes (piper_sdk reads
+/// this many).
+pub const FIRMWARE_FIELD_LEN: usize = 8;
+
 /// Collects 0x4AF chunks (up to 64 bytes, no allocation) until a version parses.
 #[derive(Clone, Debug)]
 pub struct FirmwareAssembler {
@@ -177,8 +186,18 @@ impl Default for FirmwareAssembler {
 
 impl FirmwareAssembler {
     /// Appends a chunk (bytes beyond 64 in total are dropped) and returns the version
-    /// once the bytes so far contain a complete one (its patch number followed by
-    /// another byte, so a later chunk cannot extend it).
+    /// once the bytes so far contain a complete one: its patch number followed by
+    /// another byte (a later chunk cannot extend it), or the whole
+    /// [`FIRMWARE_FIELD_LEN`]-byte field from `S-V` received, the bytes piper_sdk reads
+    /// (so a reply that ends with the version, e.g. `S-V1.6-3` in one 8-byte frame,
+    /// completes; a two-digit patch split exactly at the field's end is read as the SDK
+    /// reads it).
+    ///
+    /// ```
+    /// use tonav_hw::piper::{FirmwareAssembler, FirmwareVersion};
+    /// let mut asm = FirmwareAssembler::default();
+    /// assert_eq!(asm.push(b"S-V1.6-3"), Some(FirmwareVersion::new(1, 6, 3)));
+    /// ```
     pub fn push(&mut self, chunk: &[u8]) -> Option<FirmwareVersion> {
         let n = chunk.len().min(self.buf.len() - self.len);
         self.buf[self.len..self.len + n].copy_from_slice(&chunk[..n]);

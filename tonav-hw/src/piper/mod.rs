@@ -36,8 +36,8 @@ pub use feedback::{
     LowSpeed, MAX_PLAUSIBLE_GRIPPER_UM, MAX_PLAUSIBLE_JOINT_MDEG, decode_feedback,
 };
 pub use firmware::{
-    FirmwareAssembler, FirmwareBand, FirmwareVersion, PIPER_TORQUE_B_J123, PIPER_TORQUE_C_J456,
-    TorqueScaling,
+    FIRMWARE_FIELD_LEN, FirmwareAssembler, FirmwareBand, FirmwareVersion, PIPER_TORQUE_B_J123,
+    PIPER_TORQUE_C_J456, TorqueScaling,
 };
 #[cfg(feature = "std")]
 pub use virtual_arm::{VirtualPiper, VirtualPiperConfig, VirtualPiperStats, encode_feedback};

@@ -79,7 +79,7 @@ pub use objects::TaskStatus;
 pub use scenario::{
     FaultConfig, LatencyDistribution, ManipulationConfig, PlanarPose, Scenario, TaskKind, Waypoint,
 };
-pub use segmenter::{SegmenterStats, SimSegmenter};
+pub use segmenter::{SegmenterStats, SimSegmenter, query_names};
 pub use trajectory::{JointTrajectory, TrajectorySample};
 pub(crate) use world::World;
 pub use world::{GroundTruth, Sim};

@@ -210,7 +210,7 @@ impl Perturbation {
             if let Some(i) = scenario
                 .nav_plan
                 .iter()
-                .position(|s| matches!(s, NavStepSpec::Approach))
+                .position(|s| matches!(s, NavStepSpec::Approach {}))
             {
                 scenario
                     .nav_plan
@@ -302,7 +302,7 @@ mod tests {
         let i = a
             .nav_plan
             .iter()
-            .position(|s| matches!(s, NavStepSpec::Approach))
+            .position(|s| matches!(s, NavStepSpec::Approach {}))
             .unwrap();
         let NavStepSpec::Turn { radians } = a.nav_plan[i - 1] else {
             panic!("{:?}", a.nav_plan);

@@ -549,10 +549,11 @@ pub enum NavStepSpec {
         /// Bearing, rad.
         bearing_rad: f64,
     },
-    /// [`NavStep::Approach`].
-    Approach,
+    /// [`NavStep::Approach`]. (Written `{}`: serde ignores extra keys on a unit
+    /// variant of a tagged enum; an empty struct variant refuses them.)
+    Approach {},
     /// [`NavStep::Stop`].
-    Stop,
+    Stop {},
 }
 
 impl From<NavStepSpec> for NavStep {
@@ -561,8 +562,8 @@ impl From<NavStepSpec> for NavStep {
             NavStepSpec::Forward { metres } => NavStep::Forward { metres },
             NavStepSpec::Turn { radians } => NavStep::Turn { radians },
             NavStepSpec::TurnToward { bearing_rad } => NavStep::TurnToward { bearing_rad },
-            NavStepSpec::Approach => NavStep::Approach,
-            NavStepSpec::Stop => NavStep::Stop,
+            NavStepSpec::Approach {} => NavStep::Approach,
+            NavStepSpec::Stop {} => NavStep::Stop,
         }
     }
 }
@@ -1199,6 +1200,16 @@ impl Scenario {
         }
         if t.labels.iter().any(|l| l.trim().is_empty()) {
             return Err(SimError::invalid("task.labels", "labels must not be empty"));
+        }
+        let labels = self.task_labels();
+        if !super::segmenter::query_names(&t.query, &labels) {
+            return Err(SimError::invalid(
+                "task.query",
+                format!(
+                    "{:?} names none of the task object's labels {labels:?}: the segmenter would never find it",
+                    t.query
+                ),
+            ));
         }
         match t.kind {
             TaskKind::Drawer => {

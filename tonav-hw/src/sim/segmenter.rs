@@ -148,14 +148,8 @@ impl SimSegmenter {
     }
 
     fn find_instance(world: &World, query: &str) -> Option<u16> {
-        let q = query.to_lowercase();
         let target = world.target_instance;
-        let matches = |i: usize| {
-            world.instances[i]
-                .labels
-                .iter()
-                .any(|l| !l.is_empty() && q.contains(&l.to_lowercase()))
-        };
+        let matches = |i: usize| query_names(query, &world.instances[i].labels);
         let t = usize::from(target.checked_sub(1)?);
         if t < world.instances.len() && matches(t) {
             return Some(target);
@@ -164,6 +158,22 @@ impl SimSegmenter {
             .find(|&i| matches(i))
             .and_then(|i| u16::try_from(i + 1).ok())
     }
+}
+
+/// Whether a text query names an object with these labels: it contains one of them,
+/// case-insensitively (the simulated segmenter's rule, and the scenario check's).
+///
+/// ```
+/// use tonav_hw::sim::query_names;
+/// assert!(query_names("Close the Drawer", &["drawer".to_owned()]));
+/// assert!(!query_names("the drawr", &["drawer".to_owned()]));
+/// ```
+#[must_use]
+pub fn query_names(query: &str, labels: &[String]) -> bool {
+    let q = query.to_lowercase();
+    labels
+        .iter()
+        .any(|l| !l.is_empty() && q.contains(&l.to_lowercase()))
 }
 
 impl ErrorType for SimSegmenter {

@@ -13,6 +13,17 @@ use crate::features::{ACTION, ACTION_VELOCITY, STATE};
 /// registers: LeRobot's ACT plus a velocity head.
 pub const ACT_VELOCITY_TYPE: &str = "act_velocity";
 
+/// Most cameras a checkpoint may have.
+pub const MAX_CAMERAS: usize = 8;
+
+/// Largest camera image side a checkpoint may declare, pixels.
+pub const MAX_IMAGE_SIDE_PX: usize = 4096;
+
+/// Largest value of a size in `config.json` (`state_dim`, `chunk_size`, `dim_model`,
+/// `dim_feedforward`, layer counts, `latent_dim`, ...): far above any trained ACT, low
+/// enough that the buffers sized from them cannot overflow or exhaust memory.
+pub const MAX_CONFIG_SIZE: usize = 1 << 16;
+
 /// How a feature is normalised (LeRobot `NormalizationMode`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum NormMode {
@@ -85,10 +96,10 @@ fn usize_field(v: &Value, key: &'static str) -> Result<usize, ActError> {
     field(v, key)?
         .as_u64()
         .and_then(|x| usize::try_from(x).ok())
-        .filter(|x| *x > 0)
+        .filter(|x| (1..=MAX_CONFIG_SIZE).contains(x))
         .ok_or_else(|| ActError::ConfigValue {
             key: key.to_owned(),
-            value: v[key].to_string(),
+            value: format!("{} (expected 1 to {MAX_CONFIG_SIZE})", v[key]),
         })
 }
 
@@ -186,12 +197,19 @@ impl ActConfig {
             let kind = feature.get("type").and_then(Value::as_str).unwrap_or("");
             let shape = shape_of(feature, key)?;
             match (kind, shape.as_slice()) {
-                ("STATE", [n]) if key == STATE && *n > 0 => state_dim = Some(*n),
-                ("VISUAL", [3, h, w]) if *h > 0 && *w > 0 => cameras.push(CameraFeature {
-                    key: key.clone(),
-                    height: *h,
-                    width: *w,
-                }),
+                ("STATE", [n]) if key == STATE && (1..=MAX_CONFIG_SIZE).contains(n) => {
+                    state_dim = Some(*n);
+                }
+                ("VISUAL", [3, h, w])
+                    if (1..=MAX_IMAGE_SIDE_PX).contains(h)
+                        && (1..=MAX_IMAGE_SIDE_PX).contains(w) =>
+                {
+                    cameras.push(CameraFeature {
+                        key: key.clone(),
+                        height: *h,
+                        width: *w,
+                    });
+                }
                 _ => {
                     return Err(ActError::ConfigValue {
                         key: format!("input_features.{key}"),
@@ -203,6 +221,12 @@ impl ActConfig {
         let state_dim = state_dim.ok_or(ActError::ConfigMissing {
             key: "input_features.observation.state",
         })?;
+        if cameras.len() > MAX_CAMERAS {
+            return Err(ActError::ConfigValue {
+                key: "input_features".into(),
+                value: format!("{} cameras (at most {MAX_CAMERAS})", cameras.len()),
+            });
+        }
         let first = cameras.first().ok_or(ActError::ConfigMissing {
             key: "input_features.observation.images.*",
         })?;
@@ -223,7 +247,9 @@ impl ActConfig {
             key: "output_features.action",
         })?;
         let action_shape = shape_of(action, "output_features.action")?;
-        let (Some(&action_dim), 1) = (action_shape.first(), action_shape.len()) else {
+        let (Some(&action_dim @ 1..=MAX_CONFIG_SIZE), 1) =
+            (action_shape.first(), action_shape.len())
+        else {
             return Err(ActError::ConfigValue {
                 key: "output_features.action.shape".into(),
                 value: format!("{action_shape:?}"),
@@ -289,12 +315,22 @@ pub(crate) struct TensorFile {
 }
 
 impl TensorFile {
-    /// Reads a safetensors file (f32 tensors only); a pickle is refused.
-    pub(crate) fn read(path: &Path) -> Result<Self, ActError> {
-        let bytes = std::fs::read(path).map_err(|e| ActError::Io {
+    /// Reads a safetensors file of at most `max_bytes` (f32 tensors only); a pickle is
+    /// refused.
+    pub(crate) fn read(path: &Path, max_bytes: u64) -> Result<Self, ActError> {
+        let io = |e: std::io::Error| ActError::Io {
             file: path.to_owned(),
             message: e.to_string(),
-        })?;
+        };
+        let size = std::fs::metadata(path).map_err(io)?.len();
+        if size > max_bytes {
+            return Err(ActError::TooLarge {
+                file: path.to_owned(),
+                bytes: size,
+                limit: max_bytes,
+            });
+        }
+        let bytes = std::fs::read(path).map_err(io)?;
         let st = match SafeTensors::deserialize(&bytes) {
             Ok(st) => st,
             Err(e) => {
@@ -377,8 +413,27 @@ pub(crate) fn processor_state_file(
                 .find(|s| s.get("registry_name").and_then(Value::as_str) == Some(registry))
         })
         .and_then(|s| s.get("state_file").and_then(Value::as_str))
-        .map(|f| dir.join(f))
         .ok_or(ActError::ConfigMissing {
             key: "steps[normalizer].state_file",
         })
+        .and_then(|f| inside(dir, f, pipeline))
+}
+
+/// `dir/name`, if `name` is a plain relative path that stays inside `dir` (no root, no
+/// `..`): a processor file must not make the loader read outside the checkpoint.
+fn inside(dir: &Path, name: &str, pipeline: &str) -> Result<PathBuf, ActError> {
+    use std::path::Component;
+    let relative = Path::new(name);
+    let plain = !name.is_empty()
+        && relative
+            .components()
+            .all(|c| matches!(c, Component::Normal(_) | Component::CurDir));
+    if plain {
+        Ok(dir.join(relative))
+    } else {
+        Err(ActError::ConfigValue {
+            key: format!("{pipeline}.json steps[].state_file"),
+            value: format!("{name:?} (must be a file inside the checkpoint directory)"),
+        })
+    }
 }

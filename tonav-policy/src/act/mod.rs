@@ -43,7 +43,10 @@ mod winograd;
 use std::path::{Path, PathBuf};
 
 use crate::features::{ACTION, ACTION_VELOCITY, STATE};
-pub use checkpoint::{ACT_VELOCITY_TYPE, ActConfig, CameraFeature, NormMode};
+pub use checkpoint::{
+    ACT_VELOCITY_TYPE, ActConfig, CameraFeature, MAX_CAMERAS, MAX_CONFIG_SIZE, MAX_IMAGE_SIDE_PX,
+    NormMode,
+};
 use checkpoint::{TensorFile, processor_state_file};
 use tonav_core::{ActionVelocity, ActionVelocityChunk, JointVector, TimeDelta, Timestamp};
 
@@ -138,6 +141,18 @@ pub enum ActError {
         expected: usize,
         /// Values given.
         actual: usize,
+    },
+    /// A checkpoint file is larger than [`LoadOptions::max_file_bytes`].
+    #[error(
+        "{file} has {bytes} bytes, more than the limit of {limit} (LoadOptions::max_file_bytes)"
+    )]
+    TooLarge {
+        /// The file.
+        file: PathBuf,
+        /// Its size.
+        bytes: u64,
+        /// The limit.
+        limit: u64,
     },
     /// The worker thread could not be started.
     #[error("cannot start the inference worker thread: {message}")]
@@ -347,6 +362,10 @@ pub struct LoadOptions {
     /// on row-major weights, as on CPUs without AVX-512F: the same results to rounding,
     /// slower.
     pub pack_weights: bool,
+    /// Largest checkpoint file read (`model.safetensors`, the normaliser files), bytes;
+    /// a larger one is refused before it is read ([`ActError::TooLarge`]). Default
+    /// 4 GiB (LeRobot's full-size ACT is about 210 MB).
+    pub max_file_bytes: u64,
 }
 
 impl Default for LoadOptions {
@@ -354,6 +373,7 @@ impl Default for LoadOptions {
         Self {
             step: TimeDelta::from_nanos(33_333_333),
             pack_weights: true,
+            max_file_bytes: 4 << 30,
         }
     }
 }
@@ -418,7 +438,8 @@ impl ActPolicy {
                 });
             }
         }
-        let mut tensors = TensorFile::read(&model_path)?;
+        let limit = options.max_file_bytes;
+        let mut tensors = TensorFile::read(&model_path, limit)?;
         let threads = std::thread::available_parallelism().map_or(1, usize::from);
         let net = net::Network::load(&config, &mut tensors, threads.min(2), pack)?;
         if let Some(key) = tensors
@@ -431,22 +452,20 @@ impl ActPolicy {
                 key: key.clone(),
             });
         }
-        let mut pre = TensorFile::read(&processor_state_file(
-            dir,
-            "policy_preprocessor",
-            "normalizer_processor",
-        )?)?;
+        let mut pre = TensorFile::read(
+            &processor_state_file(dir, "policy_preprocessor", "normalizer_processor")?,
+            limit,
+        )?;
         let state_norm = Affine::new(config.norm_state, &mut pre, STATE, &[config.state_dim])?;
         let image_norm = config
             .cameras
             .iter()
             .map(|c| Affine::new(config.norm_visual, &mut pre, &c.key, &[3, 1, 1]))
             .collect::<Result<Vec<_>, _>>()?;
-        let mut post = TensorFile::read(&processor_state_file(
-            dir,
-            "policy_postprocessor",
-            "unnormalizer_processor",
-        )?)?;
+        let mut post = TensorFile::read(
+            &processor_state_file(dir, "policy_postprocessor", "unnormalizer_processor")?,
+            limit,
+        )?;
         let (action_gain, action_bias) =
             Affine::inverse(config.norm_action, &mut post, ACTION, config.action_dim)?;
         let (velocity_gain, velocity_bias) = if net.has_velocity_head() {
@@ -591,8 +610,9 @@ impl ActPolicy {
         {
             *d = (x - o) * s;
         }
-        let mut images: [&[f32]; 8] = [&[]; 8];
-        let n_cam = self.image_bufs.len().min(8);
+        // The config admits at most MAX_CAMERAS cameras.
+        let mut images: [&[f32]; MAX_CAMERAS] = [&[]; MAX_CAMERAS];
+        let n_cam = self.image_bufs.len();
         for (slot, buf) in images.iter_mut().zip(&self.image_bufs) {
             *slot = buf;
         }

@@ -26,6 +26,9 @@ pub struct DatasetSpec {
     /// The camera feature's name and size `(key, width, height)`, px; `None` records no
     /// images.
     pub camera: Option<(String, u32, u32)>,
+    /// Further keys of `meta/info.json` (kept as they are, LeRobot ignores them), e.g.
+    /// how the demonstrations were recorded. Default none.
+    pub extra: BTreeMap<String, serde_json::Value>,
 }
 
 impl DatasetSpec {
@@ -40,6 +43,7 @@ impl DatasetSpec {
             robot_type: "piper".to_owned(),
             joint_names,
             camera: camera.map(|(w, h)| ("observation.images.front".to_owned(), w, h)),
+            extra: BTreeMap::new(),
         }
     }
 
@@ -72,7 +76,7 @@ impl DatasetSpec {
             data_path: DATA_PATH.to_owned(),
             video_path: None,
             features,
-            extra: BTreeMap::new(),
+            extra: self.extra.clone(),
         }
     }
 }
