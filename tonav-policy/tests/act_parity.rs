@@ -29,25 +29,40 @@ fn chunk_errors(out: &ChunkPrediction<'_>, r: &serde_json::Value) -> (f32, f32) 
     )
 }
 
-#[test]
-fn plain_lerobot_checkpoint_matches_lerobot_within_1e4() {
-    let dir = checkpoint(
+/// The one-camera fixture as a plain ACT checkpoint.
+fn plain(tag: &str) -> std::path::PathBuf {
+    checkpoint(FIXTURE, tag, "model.safetensors.header.json", None, |_| {})
+}
+
+/// The one-camera fixture with the velocity head and its statistics.
+fn with_velocity_head(tag: &str) -> std::path::PathBuf {
+    checkpoint(
         FIXTURE,
-        "plain",
-        "model.safetensors.header.json",
-        None,
+        tag,
+        "model_velocity.safetensors.header.json",
+        Some("velocity_policy_postprocessor_step_0_unnormalizer_processor.safetensors"),
         |_| {},
-    );
-    let mut policy = ActPolicy::load(&dir).unwrap();
-    assert_eq!(policy.velocity_source(), VelocitySource::FiniteDifference);
-    let r = reference(FIXTURE);
-    let (state, img) = observation(&r);
-    let out = policy
+    )
+}
+
+/// The chunk for the reference's observation (one camera).
+fn predict_reference<'a>(policy: &'a mut ActPolicy, r: &serde_json::Value) -> ChunkPrediction<'a> {
+    let (state, img) = observation(r);
+    policy
         .predict(&Observation {
             state: &state,
             images: &[&img],
         })
-        .unwrap();
+        .unwrap()
+}
+
+#[test]
+fn plain_lerobot_checkpoint_matches_lerobot_within_1e4() {
+    let dir = plain("plain");
+    let mut policy = ActPolicy::load(&dir).unwrap();
+    assert_eq!(policy.velocity_source(), VelocitySource::FiniteDifference);
+    let r = reference(FIXTURE);
+    let out = predict_reference(&mut policy, &r);
     let (err_norm, err) = chunk_errors(&out, &r);
     eprintln!("parity: max |d| normalised chunk {err_norm:e}, raw chunk {err:e}");
     assert!(err_norm <= 1e-4, "{err_norm}");
@@ -65,23 +80,11 @@ fn plain_lerobot_checkpoint_matches_lerobot_within_1e4() {
 
 #[test]
 fn velocity_head_checkpoint_matches_lerobot_decoder_plus_head() {
-    let dir = checkpoint(
-        FIXTURE,
-        "vel",
-        "model_velocity.safetensors.header.json",
-        Some("velocity_policy_postprocessor_step_0_unnormalizer_processor.safetensors"),
-        |_| {},
-    );
+    let dir = with_velocity_head("vel");
     let mut policy = ActPolicy::load(&dir).unwrap();
     assert_eq!(policy.velocity_source(), VelocitySource::Head);
     let r = reference(FIXTURE);
-    let (state, img) = observation(&r);
-    let out = policy
-        .predict(&Observation {
-            state: &state,
-            images: &[&img],
-        })
-        .unwrap();
+    let out = predict_reference(&mut policy, &r);
     assert!(chunk_errors(&out, &r).0 <= 1e-4);
     let err = max_abs(out.velocities, &flat(&r["velocity_chunk"]));
     assert!(err <= 1e-4, "{err}");
@@ -183,13 +186,7 @@ fn edit_config(dir: &std::path::Path, edit: impl Fn(&mut serde_json::Value)) {
 #[test]
 fn action_typed_outputs_without_a_head_are_accepted_and_named() {
     // What `lerobot-train --policy.type=act` writes for a tonav-recorded dataset.
-    let dir = checkpoint(
-        FIXTURE,
-        "extra",
-        "model.safetensors.header.json",
-        None,
-        |_| {},
-    );
+    let dir = plain("extra");
     edit_config(&dir, |v| {
         v["output_features"]["action.velocity"] =
             serde_json::json!({"type": "ACTION", "shape": [6]});
@@ -237,13 +234,7 @@ fn an_act_velocity_checkpoint_declares_its_head() {
         v["output_features"]["action.velocity"] =
             serde_json::json!({"type": "ACTION", "shape": [6]});
     };
-    let vel = checkpoint(
-        FIXTURE,
-        "plugin-vel",
-        "model_velocity.safetensors.header.json",
-        Some("velocity_policy_postprocessor_step_0_unnormalizer_processor.safetensors"),
-        |_| {},
-    );
+    let vel = with_velocity_head("plugin-vel");
     edit_config(&vel, |v| as_plugin(v, true));
     let policy = ActPolicy::load(&vel).unwrap();
     assert_eq!(policy.velocity_source(), VelocitySource::Head);
@@ -255,13 +246,7 @@ fn an_act_velocity_checkpoint_declares_its_head() {
         ActError::UnexpectedTensor { key, .. } if key.starts_with("model.velocity_head")
     ));
     // A declared head without its tensors is missing.
-    let plain = checkpoint(
-        FIXTURE,
-        "plugin-plain",
-        "model.safetensors.header.json",
-        None,
-        |_| {},
-    );
+    let plain = plain("plugin-plain");
     edit_config(&plain, |v| as_plugin(v, true));
     assert!(matches!(
         ActPolicy::load(&plain).unwrap_err(),
@@ -327,13 +312,7 @@ fn crafted_checkpoints_are_refused_before_they_are_read_or_allocated() {
     assert_eq!(key, "output_features.action.shape");
 
     // A processor file that points outside the checkpoint directory.
-    let dir = checkpoint(
-        FIXTURE,
-        "crafted",
-        "model.safetensors.header.json",
-        None,
-        |_| {},
-    );
+    let dir = plain("crafted");
     let pipeline = dir.join("policy_preprocessor.json");
     let original = std::fs::read_to_string(&pipeline).unwrap();
     let state_file = "policy_preprocessor_step_3_normalizer_processor.safetensors";
@@ -365,13 +344,7 @@ fn crafted_checkpoints_are_refused_before_they_are_read_or_allocated() {
 
 #[test]
 fn wrong_observation_sizes_are_errors() {
-    let dir = checkpoint(
-        FIXTURE,
-        "obs",
-        "model.safetensors.header.json",
-        None,
-        |_| {},
-    );
+    let dir = plain("obs");
     let mut policy = ActPolicy::load(&dir).unwrap();
     let img = vec![0.0; 3 * 64 * 96];
     assert!(matches!(
@@ -490,26 +463,14 @@ fn two_cameras_match_lerobot_camera_after_camera() {
 
 #[test]
 fn identity_action_normalisation_passes_the_network_output_through() {
-    let dir = checkpoint(
-        FIXTURE,
-        "identity",
-        "model.safetensors.header.json",
-        None,
-        |_| {},
-    );
+    let dir = plain("identity");
     let cfg = std::fs::read_to_string(dir.join("config.json")).unwrap();
     let cfg = cfg.replace("\"ACTION\": \"MEAN_STD\"", "\"ACTION\": \"IDENTITY\"");
     assert!(cfg.contains("IDENTITY"));
     std::fs::write(dir.join("config.json"), cfg).unwrap();
     let mut policy = ActPolicy::load(&dir).unwrap();
     let r = reference(FIXTURE);
-    let (state, img) = observation(&r);
-    let out = policy
-        .predict(&Observation {
-            state: &state,
-            images: &[&img],
-        })
-        .unwrap();
+    let out = predict_reference(&mut policy, &r);
     assert_eq!(out.positions, out.positions_normalized);
     assert!(chunk_errors(&out, &r).0 <= 1e-4);
     std::fs::remove_dir_all(dir).unwrap();
@@ -527,13 +488,7 @@ fn policy_is_send() {
 /// runs the transformer and the deep layers, faer the early ones.
 #[test]
 fn packed_and_row_major_weights_give_the_same_chunk() {
-    let dir = checkpoint(
-        FIXTURE,
-        "packed",
-        "model.safetensors.header.json",
-        None,
-        |_| {},
-    );
+    let dir = plain("packed");
     let r = reference(FIXTURE);
     let (state, img) = observation(&r);
     let obs = Observation {

@@ -99,23 +99,27 @@ fn round_trip_checks_every_field() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// A one-episode dataset of the frames `frame(0..4)` in `dir`, read back.
+fn four_frames(
+    dir: &std::path::Path,
+    frame: impl Fn(usize) -> Frame,
+) -> tonav_policy::dataset::Episode {
+    let mut w = DatasetWriter::create(dir, DatasetSpec::piper_arm(30, None)).unwrap();
+    w.start_episode("t").unwrap();
+    for k in 0..4 {
+        w.add_frame(frame(k)).unwrap();
+    }
+    w.finish_episode().unwrap();
+    Dataset::open(dir).unwrap().read_episode(0).unwrap()
+}
+
 #[test]
 fn velocity_labels_are_the_recorded_master_velocity() {
     let dir = temp_dir("labels");
-    let mut w = DatasetWriter::create(&dir, DatasetSpec::piper_arm(30, None)).unwrap();
-    w.start_episode("t").unwrap();
-    for k in 0..4 {
+    let ep = four_frames(&dir, |k| {
         let q = vec![0.5 * (k * k) as f32; 7];
-        w.add_frame(Frame::new(
-            k as f64 / 30.0,
-            q,
-            vec![9.0; 7],
-            vec![k as f32; 7],
-        ))
-        .unwrap();
-    }
-    w.finish_episode().unwrap();
-    let ep = Dataset::open(&dir).unwrap().read_episode(0).unwrap();
+        Frame::new(k as f64 / 30.0, q, vec![9.0; 7], vec![k as f32; 7])
+    });
     let labels = velocity_labels(&ep, 30).unwrap();
     assert_eq!(labels.len(), 4);
     for (k, l) in labels.iter().enumerate() {
@@ -130,15 +134,10 @@ fn velocity_labels_are_the_recorded_master_velocity() {
 #[test]
 fn without_recorded_velocities_labels_are_forward_differences_of_the_action() {
     let dir = temp_dir("labels-fd");
-    let mut w = DatasetWriter::create(&dir, DatasetSpec::piper_arm(30, None)).unwrap();
-    w.start_episode("t").unwrap();
-    for k in 0..4 {
+    let mut ep = four_frames(&dir, |k| {
         let a = vec![0.5 * (k * k) as f32; 7];
-        w.add_frame(Frame::new(k as f64 / 30.0, vec![0.0; 7], a, vec![0.0; 7]))
-            .unwrap();
-    }
-    w.finish_episode().unwrap();
-    let mut ep = Dataset::open(&dir).unwrap().read_episode(0).unwrap();
+        Frame::new(k as f64 / 30.0, vec![0.0; 7], a, vec![0.0; 7])
+    });
     // A dataset of another recorder, without `action.velocity`.
     for f in &mut ep.frames {
         f.values.remove(tonav_policy::dataset::ACTION_VELOCITY);

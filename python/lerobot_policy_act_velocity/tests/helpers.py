@@ -177,3 +177,15 @@ def build_in_process(root: Path, config=None, *, batch_size: int = 3, seed: int 
     picks = [0, n // 2, n - 2][:batch_size]
     batch = pre(lerobot_collate_fn([dataset[i] for i in picks]))
     return policy, pre, post, batch, dataset
+
+
+def reference_chunk(checkpoint: Path, out: Path, seed: int) -> dict:
+    """Runs ``scripts/reference_chunk.py`` on ``checkpoint`` and returns the JSON it wrote."""
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPTS / "reference_chunk.py"), str(checkpoint), str(out), "--seed", str(seed)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return json.loads(out.read_text())

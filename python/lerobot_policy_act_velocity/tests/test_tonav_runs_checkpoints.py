@@ -13,12 +13,11 @@ import json
 import os
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from conftest import DEFAULT_BIN
-from helpers import REPO, SCRIPTS, TINY_POLICY, TrainRun, lerobot_train_command
+from helpers import REPO, TINY_POLICY, TrainRun, lerobot_train_command, reference_chunk
 
 DEFAULT_ACT_BIN = REPO / "target" / "debug" / "examples" / "act"
 PARITY_TOLERANCE = 1e-4
@@ -141,13 +140,7 @@ def test_plain_lerobot_act_from_a_tonav_dataset_runs_in_tonav_sim(plain_act_run,
 def test_trained_act_velocity_checkpoint_matches_pytorch_in_rust(trained_velocity_run, tmp_path, capsys):
     ckpt = trained_velocity_run.checkpoint
     reference = tmp_path / "reference.json"
-    proc = subprocess.run(
-        [sys.executable, str(SCRIPTS / "reference_chunk.py"), str(ckpt), str(reference), "--seed", "5"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    reference_chunk(ckpt, reference, seed=5)
     cmd = [str(binary("TONAV_ACT_BIN", DEFAULT_ACT_BIN)), str(ckpt), "--check", str(reference)]
     cmd += ["--tolerance", str(PARITY_TOLERANCE)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)

@@ -8,13 +8,11 @@ import dataclasses
 import importlib.util
 import json
 import statistics
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import torch
-from helpers import SCRIPTS, build_in_process, tiny_config
+from helpers import SCRIPTS, build_in_process, reference_chunk, tiny_config
 from safetensors import safe_open
 from safetensors.torch import load_file
 
@@ -162,15 +160,7 @@ def test_save_load_round_trip(rust_dataset, tmp_path):
 
 def test_reference_chunk(velocity_run, tmp_path):
     ckpt = velocity_run.checkpoint
-    out = tmp_path / "reference.json"
-    proc = subprocess.run(
-        [sys.executable, str(SCRIPTS / "reference_chunk.py"), str(ckpt), str(out), "--seed", "3"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    ref = json.loads(out.read_text())
+    ref = reference_chunk(ckpt, tmp_path / "reference.json", seed=3)
     config = json.loads((ckpt / "config.json").read_text())
     state_dim = config["input_features"]["observation.state"]["shape"][0]
     a, chunk = config["output_features"]["action"]["shape"][0], config["chunk_size"]
