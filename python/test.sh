@@ -9,8 +9,9 @@
 # python/lerobot_policy_act_velocity/tests with the extra arguments.
 #
 # The tests record a dataset with the Rust binary $TONAV_BIN (default
-# target/debug/examples/tonav, built by `cargo test --workspace --all-features`); without
-# it they fail, or skip with TONAV_ALLOW_SKIP=1.
+# target/debug/examples/tonav, built here first) and check parity with $TONAV_ACT_BIN
+# (default target/debug/examples/act); without them they fail, or skip with
+# TONAV_ALLOW_SKIP=1.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -91,6 +92,14 @@ if [ "$(cat "$HASH_FILE" 2>/dev/null || true)" != "$HASH" ] \
     "$VPY" -m pip install --disable-pip-version-check -q --force-reinstall --no-deps "./$PLUGIN"
     rm -rf "$PLUGIN/build" "$PLUGIN"/src/*.egg-info
     echo "$HASH" >"$HASH_FILE"
+fi
+
+# The binaries the tests drive (tonav, act), from the current sources, in the profile
+# `cargo test` builds with: after `cargo test --workspace --all-features` this only links
+# the examples (seconds). Skipped when TONAV_BIN and TONAV_ACT_BIN name binaries.
+if [ -z "${TONAV_BIN:-}" ] || [ -z "${TONAV_ACT_BIN:-}" ]; then
+    echo "python/test.sh: building the examples the tests run (cargo build --profile test --examples)"
+    cargo build --profile test --workspace --all-features --examples
 fi
 
 exec "$VPY" -m pytest "$PLUGIN/tests" "$@"

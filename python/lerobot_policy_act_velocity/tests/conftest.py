@@ -2,8 +2,9 @@
 
 Environment:
 - ``TONAV_BIN``: the tonav example binary (default ``target/debug/examples/tonav``, built by
-  ``cargo test --workspace --all-features``). Missing binary: the tests that need the
-  dataset fail, or skip when ``TONAV_ALLOW_SKIP=1``.
+  ``python/test.sh`` with ``cargo build --profile test --workspace --all-features
+  --examples``). Missing binary: the tests that need the dataset fail, or skip when
+  ``TONAV_ALLOW_SKIP=1``.
 - ``TONAV_DATASET``: an already recorded tonav dataset directory to use instead of
   recording one (it must be what ``tonav teleop ... --record`` wrote).
 """
@@ -39,8 +40,8 @@ def rust_dataset(tmp_path_factory) -> Path:
     binary = Path(os.environ.get("TONAV_BIN", DEFAULT_BIN))
     if not binary.is_file():
         message = (
-            f"the tonav binary {binary} does not exist: build it with `cargo test --workspace "
-            "--all-features` (or `cargo build --example tonav`) or point TONAV_BIN at it"
+            f"the tonav binary {binary} does not exist: build it with `cargo build --profile test "
+            "--workspace --all-features --examples` (python/test.sh does) or point TONAV_BIN at it"
         )
         if os.environ.get("TONAV_ALLOW_SKIP") == "1":
             pytest.skip(message)

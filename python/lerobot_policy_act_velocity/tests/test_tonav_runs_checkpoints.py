@@ -4,7 +4,7 @@ by the Rust side unchanged: `tonav sim --policy DIR` and the ACT engine's parity
 PyTorch on a trained checkpoint.
 
 Environment: ``TONAV_BIN`` (see conftest.py) and ``TONAV_ACT_BIN``, the ACT engine's example
-(default ``target/debug/examples/act``, built by ``cargo test --workspace --all-features``).
+(default ``target/debug/examples/act``, built by ``python/test.sh``).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ PARITY_TOLERANCE = 1e-4
 def binary(env: str, default: Path) -> Path:
     path = Path(os.environ.get(env, default))
     if not path.is_file():
-        message = f"{path} does not exist: build it with `cargo test --workspace --all-features` or set {env}"
+        message = f"{path} does not exist: build it with `cargo build --profile test --workspace --all-features --examples` or set {env}"
         if os.environ.get("TONAV_ALLOW_SKIP") == "1":
             pytest.skip(message)
         pytest.fail(message)
