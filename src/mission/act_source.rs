@@ -375,7 +375,7 @@ impl ActSource {
         self.policy.config()
     }
 
-    /// What was loaded, in one line: the checkpoint's type, inputs, chunk, where its
+    /// What was loaded, in one line: the checkpoint's inputs and sizes, where its
     /// velocities come from and the ACTION-typed outputs it lists without a head for
     /// them (ignored, see [`ActConfig::extra_outputs`]).
     #[must_use]
