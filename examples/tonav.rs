@@ -253,14 +253,15 @@ fn sim(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, MissionError> {
         let threads = m.get_one::<usize>("threads").copied().unwrap_or_else(|| {
             std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
         });
-        ablate::ablate(
+        let finished = ablate::ablate(
             &config,
             &scenarios(m)?,
             &ablate::conditions(m),
             seeds,
             threads,
+            interrupt,
         );
-        return Ok(true);
+        return Ok(finished);
     }
     let quiet = m.get_flag("quiet");
     let options = SimRunOptions {
@@ -662,6 +663,24 @@ mod tests {
         // 20 s (4400 steps) asked for, interrupted from the start: it ends at once.
         let report = super::bench::bench_loop(&scenario, 220.0, 20.0, &interrupt).unwrap();
         assert!(report.steps <= 1, "{report:?}");
+    }
+
+    #[test]
+    fn ablate_starts_no_run_after_ctrl_c_and_says_so() {
+        use std::sync::atomic::AtomicBool;
+        let scenario =
+            tonav::hw::sim::Scenario::from_file(super::scenario_dir().join("drawer.toml")).unwrap();
+        let conditions = [tonav::mission::ablation::AblationCondition::Latency];
+        let config = tonav::mission::MissionConfig::default();
+        let finished = super::ablate::ablate(
+            &config,
+            &[scenario],
+            &conditions,
+            20,
+            1,
+            &AtomicBool::new(true),
+        );
+        assert!(!finished);
     }
 
     #[test]

@@ -21,6 +21,7 @@ fn run(
         condition,
         variant,
         seed,
+        &std::sync::atomic::AtomicBool::new(false),
     )
     .unwrap()
     .report;

@@ -4,6 +4,7 @@
 
 use std::collections::BTreeMap;
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Arg, ArgMatches};
 use tonav::hw::sim::Scenario;
@@ -129,14 +130,16 @@ fn rows(conditions: &[AblationCondition]) -> Vec<(AblationCondition, AblationVar
 }
 
 /// Runs every (condition, variant, task, seed) on `threads` threads and prints the
-/// tables.
+/// tables. Ctrl-C (`interrupt`) stops the runs in flight at their next tick and starts
+/// no more; the tables then hold the runs finished before it, and `false` is returned.
 pub(crate) fn ablate(
     base: &MissionConfig,
     scenarios: &[Scenario],
     conditions: &[AblationCondition],
     seeds: u64,
     threads: usize,
-) {
+    interrupt: &AtomicBool,
+) -> bool {
     let rows = rows(conditions);
     let jobs: Vec<(usize, usize, u64)> = (0..rows.len())
         .flat_map(|r| (0..scenarios.len()).flat_map(move |t| (1..=seeds).map(move |s| (r, t, s))))
@@ -163,8 +166,15 @@ pub(crate) fn ablate(
                         j
                     };
                     let Some((r, t, seed)) = job else { return };
+                    if interrupt.load(Ordering::Relaxed) {
+                        return;
+                    }
                     let (condition, variant) = rows[r];
-                    let result = run_cell(&scenarios[t], base, condition, variant, seed);
+                    let result = run_cell(&scenarios[t], base, condition, variant, seed, interrupt);
+                    if interrupt.load(Ordering::Relaxed) {
+                        // Cut short: not a result of the condition.
+                        return;
+                    }
                     let Ok(mut cells) = cells.lock() else { return };
                     let c = &mut cells[r][t];
                     c.runs += 1;
@@ -268,4 +278,13 @@ pub(crate) fn ablate(
     if errors > 0 {
         println!("\n{errors} runs ended in an error (counted as failures)");
     }
+    if interrupt.load(Ordering::Relaxed) {
+        let done: u32 = cells.iter().flatten().map(|c| c.runs).sum();
+        println!(
+            "\ninterrupted: the tables hold the {done} of {} runs finished before Ctrl-C",
+            jobs.len()
+        );
+        return false;
+    }
+    true
 }

@@ -22,8 +22,9 @@
 //! use tonav::mission::ablation::{AblationCondition, AblationVariant, run_cell};
 //!
 //! let scenario = Scenario::from_file("tonav-hw/scenarios/lamp.toml")?;
+//! let never = std::sync::atomic::AtomicBool::new(false);
 //! let run = run_cell(&scenario, &MissionConfig::default(), AblationCondition::Latency,
-//!                    AblationVariant::DelayUncompensated, 4)?;
+//!                    AblationVariant::DelayUncompensated, 4, &never)?;
 //! println!("lateral error {:?}", run.report.final_pose_error);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
@@ -200,7 +201,8 @@ impl AblationCondition {
 }
 
 /// Runs one ablation cell: `scenario` with seed `seed` under `condition`, with `base`
-/// changed by the condition and then by `variant`.
+/// changed by the condition and then by `variant`. Setting `interrupt` (Ctrl-C) stops
+/// the mission at its next tick, as in [`run_scenario`].
 ///
 /// # Errors
 /// [`MissionError::Device`] if the perturbed scenario is invalid, and as
@@ -211,6 +213,7 @@ pub fn run_cell(
     condition: AblationCondition,
     variant: AblationVariant,
     seed: u64,
+    interrupt: &AtomicBool,
 ) -> Result<SimRun, MissionError> {
     let mut scenario = scenario.clone();
     scenario.seed = seed;
@@ -226,11 +229,5 @@ pub fn run_cell(
         record_trace: false,
         plan: None,
     };
-    run_scenario(
-        &scenario,
-        &config,
-        &options,
-        &mut |_, _| {},
-        &AtomicBool::new(false),
-    )
+    run_scenario(&scenario, &config, &options, &mut |_, _| {}, interrupt)
 }

@@ -381,6 +381,7 @@ impl ActSource {
     #[must_use]
     pub fn load_report(&self) -> String {
         let c = self.policy.config();
+        let head = self.policy.velocity_source() == VelocitySource::Head;
         let cameras: Vec<String> = c
             .cameras
             .iter()
@@ -394,12 +395,12 @@ impl ActSource {
             cameras.join(", "),
             c.chunk_size,
             c.dim_model,
-            match self.policy.velocity_source() {
-                VelocitySource::Head => "the velocity head",
-                VelocitySource::FiniteDifference => "finite differences of the positions",
+            if head {
+                "the velocity head"
+            } else {
+                "finite differences of the positions"
             }
         );
-        let head = self.policy.velocity_source() == VelocitySource::Head;
         let ignored: Vec<&str> = c
             .extra_outputs
             .iter()

@@ -609,7 +609,8 @@ impl ManipulationSettings {
     /// The impedance gains.
     ///
     /// # Errors
-    /// [`MissionError::Config`] for a negative or non-finite gain.
+    /// [`MissionError::Config`] for a gain outside the Piper's MIT range (kp 0–500
+    /// N·m/rad, kd 0–5 N·m·s/rad, [`MitRanges::PIPER`]).
     pub fn gains(&self) -> Result<ImpedanceGains<6>, MissionError> {
         // Within what the Piper's MIT frame can carry, so that a bad gain is refused
         // when the configuration loads, not after the approach.
@@ -621,7 +622,10 @@ impl ManipulationSettings {
             if !(value.is_finite() && (0.0..=max).contains(&value)) {
                 return Err(MissionError::config(
                     field,
-                    format!("must be in [0, {max}] {unit} (the Piper's MIT range), got {value}"),
+                    format!(
+                        "must be in [0, {max}] {unit} (the Piper's MIT range), got {}",
+                        short_number(value)
+                    ),
                 ));
             }
         }

@@ -329,10 +329,14 @@ impl ManipulationMetrics {
     /// Returns `true` for the first rejection (the one worth printing).
     pub fn record_rejection(&mut self, t_s: f64, rejection: &ChunkRejection) -> bool {
         self.chunks_rejected += 1;
-        *self
-            .chunks_rejected_by_reason
-            .entry(rejection.reason().to_owned())
-            .or_default() += 1;
+        let reason = rejection.reason();
+        // Allocates only for a reason's first rejection.
+        match self.chunks_rejected_by_reason.get_mut(reason) {
+            Some(n) => *n += 1,
+            None => {
+                self.chunks_rejected_by_reason.insert(reason.to_owned(), 1);
+            }
+        }
         let first = self.first_rejection.is_none();
         if first {
             self.first_rejection = Some(ChunkRejectionRecord {

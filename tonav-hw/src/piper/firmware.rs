@@ -53,7 +53,8 @@ impl FirmwareVersion {
         Self::parse_inner(bytes).map(|(v, _)| v)
     }
 
-    /// The version and whether a byte follows its patch number (so no digit can follow).
+    /// The version and whether it is complete: a byte follows its patch number (so no
+    /// digit can follow), or the [`FIRMWARE_FIELD_LEN`]-byte field from `S-V` is in.
     fn parse_inner(bytes: &[u8]) -> Option<(Self, bool)> {
         let field = bytes.windows(3).position(|w| w == b"S-V")?;
         let start = field + 3;
