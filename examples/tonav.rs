@@ -29,9 +29,9 @@ mod plot;
 mod ppcot;
 #[path = "tonav/robot.rs"]
 mod robot;
-use tonav::hw::sim::Scenario;
 use tonav::mission::sim::{SimRunOptions, run_scenario_with};
 use tonav::mission::{MissionConfig, MissionError, MissionReport, format_table};
+use tonav::sim::Scenario;
 
 const TASKS: [(&str, &str); 3] = [
     ("drawer", "drawer.toml"),
@@ -207,11 +207,11 @@ fn teleop_cmd(m: &ArgMatches, interrupt: &Arc<AtomicBool>) -> Result<bool, Missi
 }
 
 fn scenario_dir() -> PathBuf {
-    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("tonav-hw/scenarios");
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("tonav-sim/scenarios");
     if built.is_dir() {
         built
     } else {
-        PathBuf::from("tonav-hw/scenarios")
+        PathBuf::from("tonav-sim/scenarios")
     }
 }
 
@@ -452,11 +452,11 @@ mod policy {
 
     use clap::ArgMatches;
     use tonav::core::TimeDelta;
-    use tonav::hw::sim::Scenario;
     use tonav::mission::sim::demonstration_duration_s;
     use tonav::mission::{
         ActSource, ActSourceOptions, ChunkSource, InferenceLatency, MissionError,
     };
+    use tonav::sim::Scenario;
 
     /// The checkpoint of `--policy`, checked against every scenario's camera.
     pub(crate) fn load(
@@ -519,8 +519,8 @@ mod policy {
 #[cfg(not(feature = "act"))]
 mod policy {
     use clap::ArgMatches;
-    use tonav::hw::sim::Scenario;
     use tonav::mission::{ChunkSource, MissionError};
+    use tonav::sim::Scenario;
 
     /// Never a policy; `--policy` is an error naming the feature.
     pub(crate) enum NoPolicy {}
@@ -658,7 +658,7 @@ mod tests {
         use std::sync::Arc;
         use std::sync::atomic::AtomicBool;
         let scenario =
-            tonav::hw::sim::Scenario::from_file(super::scenario_dir().join("drawer.toml")).unwrap();
+            tonav::sim::Scenario::from_file(super::scenario_dir().join("drawer.toml")).unwrap();
         let interrupt = Arc::new(AtomicBool::new(true));
         // 20 s (4400 steps) asked for, interrupted from the start: it ends at once.
         let report = super::bench::bench_loop(&scenario, 220.0, 20.0, &interrupt).unwrap();
@@ -669,7 +669,7 @@ mod tests {
     fn ablate_starts_no_run_after_ctrl_c_and_says_so() {
         use std::sync::atomic::AtomicBool;
         let scenario =
-            tonav::hw::sim::Scenario::from_file(super::scenario_dir().join("drawer.toml")).unwrap();
+            tonav::sim::Scenario::from_file(super::scenario_dir().join("drawer.toml")).unwrap();
         let conditions = [tonav::mission::ablation::AblationCondition::Latency];
         let config = tonav::mission::MissionConfig::default();
         let finished = super::ablate::ablate(

@@ -61,7 +61,7 @@ fn uncompensated_delay_fails_the_latency_condition_where_exact_reaches_ready() {
 
 #[test]
 fn the_conditions_leave_the_scenario_files_alone_and_nominal_changes_nothing() {
-    use tonav::hw::sim::perturb::Perturbation;
+    use tonav::sim::perturb::Perturbation;
     assert!(AblationCondition::Nominal.perturbation().is_none());
     let mut c = MissionConfig::default();
     AblationCondition::Nominal.configure(&mut c);

@@ -20,12 +20,12 @@ use common::scenario;
 use serde_json::{Value, json};
 use tonav::core::{JointLimits, JointState, JointVector, TimeDelta, Timestamp};
 use tonav::hw::RgbdCamera;
-use tonav::hw::sim::Sim;
 use tonav::mission::sim::{SimRunOptions, demonstration_duration_s, run_scenario_with};
 use tonav::mission::{
     ActSource, ActSourceError, ActSourceOptions, ChunkSource, InferenceLatency,
     ManipulationSourceKind, MissionConfig, MissionError, PolicyLatency, PolicyVelocitySource,
 };
+use tonav::sim::Sim;
 
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tonav-policy/tests");
 

@@ -8,10 +8,10 @@ mod common;
 use std::sync::atomic::AtomicBool;
 
 use common::scenario;
-use tonav::hw::sim::Scenario;
-use tonav::hw::sim::scenario::{BoxSpec, ObstacleSpec, Window};
 use tonav::mission::sim::{SimRun, SimRunOptions, run_scenario};
 use tonav::mission::{MissionConfig, MissionReport, SafeStopReason, Stage};
+use tonav::sim::Scenario;
+use tonav::sim::scenario::{BoxSpec, ObstacleSpec, Window};
 
 fn run(scenario: &Scenario, seed: u64, record: bool) -> SimRun {
     let options = SimRunOptions {

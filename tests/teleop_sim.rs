@@ -5,10 +5,10 @@
 
 mod common;
 
-use tonav::hw::sim::Scenario;
-use tonav::hw::sim::{Sim, SimCamera};
+use tonav::dataset::{Dataset, velocity_labels};
 use tonav::hw::{Arm, Tick};
-use tonav::policy::dataset::{Dataset, velocity_labels};
+use tonav::sim::Scenario;
+use tonav::sim::{Sim, SimCamera};
 use tonav::teleop::sim::{OperatorConfig, run_sim_episode, run_sim_episode_with};
 use tonav::teleop::{Recording, TeleopConfig, TeleopError, World, run_session};
 
@@ -49,8 +49,8 @@ fn a_recorded_episode_reads_back_with_consistent_velocity_labels() {
     let dir = std::env::temp_dir().join(format!("tonav-teleop-rec-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let scenario = drawer();
-    let spec = tonav::policy::dataset::DatasetSpec::piper_arm(30, Some((160, 120)));
-    let writer = tonav::policy::dataset::DatasetWriter::create(&dir, spec).unwrap();
+    let spec = tonav::dataset::DatasetSpec::piper_arm(30, Some((160, 120)));
+    let writer = tonav::dataset::DatasetWriter::create(&dir, spec).unwrap();
     let operator = OperatorConfig {
         speed: 2.0,
         ..OperatorConfig::default()
@@ -121,7 +121,7 @@ fn record_all_tasks_when_asked() {
     .map(|(n, f)| {
         (
             (*n).to_owned(),
-            format!("{root}/tonav-hw/scenarios/{f}").into(),
+            format!("{root}/tonav-sim/scenarios/{f}").into(),
         )
     })
     .collect();
@@ -150,8 +150,8 @@ fn stopping_a_recording_session_never_loses_the_recorder_result() {
     let scenario = drawer();
     let dir = std::env::temp_dir().join(format!("tonav-teleop-stop-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let spec = tonav::policy::dataset::DatasetSpec::piper_arm(30, None);
-    let mut writer = Some(tonav::policy::dataset::DatasetWriter::create(&dir, spec).unwrap());
+    let spec = tonav::dataset::DatasetSpec::piper_arm(30, None);
+    let mut writer = Some(tonav::dataset::DatasetWriter::create(&dir, spec).unwrap());
     let mut config = TeleopConfig::coupled();
     config.control_rate_hz = 1000.0;
     config.record_rate_hz = 200;
@@ -187,8 +187,8 @@ fn ctrl_c_during_a_recording_keeps_every_finished_episode() {
     let scenario = drawer();
     let dir = std::env::temp_dir().join(format!("tonav-teleop-sigint-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let spec = tonav::policy::dataset::DatasetSpec::piper_arm(30, Some((160, 120)));
-    let writer = tonav::policy::dataset::DatasetWriter::create(&dir, spec).unwrap();
+    let spec = tonav::dataset::DatasetSpec::piper_arm(30, Some((160, 120)));
+    let writer = tonav::dataset::DatasetWriter::create(&dir, spec).unwrap();
     let fast = OperatorConfig {
         speed: 4.0,
         ..OperatorConfig::default()
@@ -199,7 +199,7 @@ fn ctrl_c_during_a_recording_keeps_every_finished_episode() {
     // Interrupted at different moments of the next episode (each time on a writer
     // reopened from disk, as a new `tonav teleop --record` run would).
     for (k, after_ms) in [5_u64, 60, 150, 320, 700].into_iter().enumerate() {
-        let writer = tonav::policy::dataset::DatasetWriter::open(&dir).unwrap();
+        let writer = tonav::dataset::DatasetWriter::open(&dir).unwrap();
         let interrupt = Arc::new(AtomicBool::new(false));
         let flag = Arc::clone(&interrupt);
         let stopper = std::thread::spawn(move || {
@@ -231,7 +231,7 @@ fn coupled_and_position_only_demonstrations_never_mix_in_one_dataset() {
     use tonav::teleop::sim::{COUPLED, TELEOP_MODE_KEY, open_recording};
     let dir = std::env::temp_dir().join(format!("tonav-teleop-modes-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let spec = || tonav::policy::dataset::DatasetSpec::piper_arm(30, None);
+    let spec = || tonav::dataset::DatasetSpec::piper_arm(30, None);
     let mut lines = Vec::new();
     let w = open_recording(&dir, spec(), false, &mut |l| lines.push(l.to_owned())).unwrap();
     assert_eq!(w.info().extra[TELEOP_MODE_KEY], COUPLED);

@@ -7,9 +7,9 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Arg, ArgMatches};
-use tonav::hw::sim::Scenario;
 use tonav::mission::ablation::{AblationCondition, AblationVariant, run_cell};
 use tonav::mission::{MissionConfig, MissionReport};
+use tonav::sim::Scenario;
 
 /// What one (condition, variant, task) cell collected over its seeds.
 #[derive(Clone, Default)]

@@ -9,11 +9,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use tonav::control::{AamConfig, AamController, Footprint, SafetyFilter, SafetyFilterConfig};
 use tonav::core::{BaseTwist, CameraMotion, TimeDelta};
 use tonav::filter::{EgoMotionKf, FilterConfig};
-use tonav::hw::sim::{Scenario, Sim, SimError};
 use tonav::hw::{
     FixedRateLoop, LoopConfig, LoopReport, MobileBase, MonotonicClock, RgbdCamera, Segmenter,
     Summary,
 };
+use tonav::sim::{Scenario, Sim, SimError};
 
 fn us(d: TimeDelta) -> f64 {
     d.as_nanos() as f64 / 1e3

@@ -4,11 +4,11 @@
 use plotters::prelude::*;
 use tonav::core::NavStep;
 use tonav::hw::RgbdCamera;
-use tonav::hw::sim::{Scenario, Sim};
 use tonav::mission::{MissionError, PlannerKind};
-use tonav::policy::ppcot::{
+use tonav::plan::{
     EndpointConfig, HttpBackend, ImageInput, NavPlanner, PlanLimits, PpCotPlanner, RequestConfig,
 };
+use tonav::sim::{Scenario, Sim};
 
 fn io(path: &str, e: impl std::fmt::Display) -> MissionError {
     MissionError::Io {

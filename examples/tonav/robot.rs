@@ -7,10 +7,10 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use clap::{Arg, ArgAction, ArgMatches, Command};
-use tonav::hw::sim::Scenario;
 use tonav::mission::robot::dry_run::{BaseEncoding, DryRunOptions, dry_run};
 use tonav::mission::robot::{CommandLog, format_record, summarize};
 use tonav::mission::{MissionError, format_table};
+use tonav::sim::Scenario;
 
 pub(crate) fn cli() -> Command {
     Command::new("robot")

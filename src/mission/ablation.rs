@@ -17,11 +17,11 @@
 //! | `contact`  | the demonstration played 2x faster, the object's resistance (mass, friction, damping, spring) doubled | full, kd = 0 |
 //!
 //! ```no_run
-//! use tonav::hw::sim::Scenario;
+//! use tonav::sim::Scenario;
 //! use tonav::mission::MissionConfig;
 //! use tonav::mission::ablation::{AblationCondition, AblationVariant, run_cell};
 //!
-//! let scenario = Scenario::from_file("tonav-hw/scenarios/lamp.toml")?;
+//! let scenario = Scenario::from_file("tonav-sim/scenarios/lamp.toml")?;
 //! let never = std::sync::atomic::AtomicBool::new(false);
 //! let run = run_cell(&scenario, &MissionConfig::default(), AblationCondition::Latency,
 //!                    AblationVariant::DelayUncompensated, 4, &never)?;
@@ -31,8 +31,8 @@
 
 use std::sync::atomic::AtomicBool;
 
-use tonav_hw::sim::perturb::{ApproachObstacle, Perturbation, RandomLatencySpikes};
-use tonav_hw::sim::{LatencyDistribution, Scenario};
+use tonav_sim::perturb::{ApproachObstacle, Perturbation, RandomLatencySpikes};
+use tonav_sim::{LatencyDistribution, Scenario};
 
 use super::sim::{SimRun, SimRunOptions, run_scenario};
 use super::{DelaySetting, MissionConfig, MissionError};

@@ -3,9 +3,9 @@
 //! ```no_run
 //! use std::sync::atomic::AtomicBool;
 //! use tonav::mission::{MissionConfig, sim::{SimRunOptions, run_scenario}};
-//! use tonav::hw::sim::Scenario;
+//! use tonav::sim::Scenario;
 //!
-//! let scenario = Scenario::from_file("tonav-hw/scenarios/drawer.toml")?;
+//! let scenario = Scenario::from_file("tonav-sim/scenarios/drawer.toml")?;
 //! let run = run_scenario(&scenario, &MissionConfig::default(), &SimRunOptions::default(),
 //!                        &mut |_, line| println!("{line}"), &AtomicBool::new(false))?;
 //! assert!(run.report.success);
@@ -15,7 +15,7 @@
 use std::sync::atomic::AtomicBool;
 
 use tonav_core::{Pose3, Timestamp};
-use tonav_hw::sim::{GroundTruth, JointTrajectory, Scenario, Sim, SimError, TaskKind};
+use tonav_sim::{GroundTruth, JointTrajectory, Scenario, Sim, SimError, TaskKind};
 
 use super::devices::{ChunkSource, DemonstratorSource, Monitor, Pacer, Robot, TickRecord};
 use super::pipeline::{MissionTask, run_mission};

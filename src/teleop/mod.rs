@@ -30,11 +30,11 @@ use tonav_control::{
     VelocityReferenceConfig,
 };
 use tonav_core::{JointLimits, JointVector, PIPER_ARM_JOINTS, Timestamp};
+use tonav_dataset::{DatasetWriter, Frame, RgbFrame};
 use tonav_hw::{
     Arm, Error as _, ErrorKind, FixedRateLoop, GripperCommand, LatestReader, LoopConfig,
     LoopReport, MonotonicClock, RgbdCamera, Tick, latest,
 };
-use tonav_policy::dataset::{DatasetWriter, Frame, RgbFrame};
 
 /// Joints of the arms teleoperated here (the Piper's six).
 pub const JOINTS: usize = PIPER_ARM_JOINTS;
@@ -68,7 +68,7 @@ pub enum TeleopError {
     Loop(#[from] tonav_hw::LoopError),
     /// Recording failed.
     #[error("recording: {0}")]
-    Dataset(#[from] tonav_policy::dataset::DatasetError),
+    Dataset(#[from] tonav_dataset::DatasetError),
     /// A simulator error outside the arm traits (building or stepping a world).
     #[error("simulator: {0}")]
     Sim(String),

@@ -16,13 +16,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use tonav_core::{JointVector, TimeDelta, Timestamp};
-use tonav_hw::sim::{JointTrajectory, Scenario, Sim, SimArm, SimCamera};
+use tonav_dataset::{DatasetSpec, DatasetWriter};
 use tonav_hw::{Arm, GripperCommand, Tick};
-use tonav_policy::dataset::{DatasetSpec, DatasetWriter};
+use tonav_sim::{JointTrajectory, Scenario, Sim, SimArm, SimCamera};
 
 use super::{Recording, TeleopConfig, TeleopError, TeleopStats, World, run_session};
 
-fn sim_err(e: tonav_hw::sim::SimError) -> TeleopError {
+fn sim_err(e: tonav_sim::SimError) -> TeleopError {
     TeleopError::Sim(e.to_string())
 }
 

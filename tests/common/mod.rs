@@ -3,13 +3,13 @@
 
 use std::path::Path;
 
-use tonav::hw::sim::Scenario;
+use tonav::sim::Scenario;
 
-/// The shipped scenario `file` of `tonav-hw/scenarios/` (e.g. `"drawer.toml"`).
+/// The shipped scenario `file` of `tonav-sim/scenarios/` (e.g. `"drawer.toml"`).
 pub fn scenario(file: &str) -> Scenario {
     Scenario::from_file(
         Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tonav-hw/scenarios")
+            .join("tonav-sim/scenarios")
             .join(file),
     )
     .unwrap()

@@ -21,8 +21,6 @@ pub mod piper;
 #[cfg(feature = "std")]
 mod runner;
 mod segmenter;
-#[cfg(feature = "sim")]
-pub mod sim;
 mod stats;
 
 pub use arm::{Arm, GripperCommand, GripperState};

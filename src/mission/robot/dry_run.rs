@@ -18,12 +18,12 @@
 //!
 //! ```no_run
 //! use std::sync::atomic::AtomicBool;
-//! use tonav::hw::sim::Scenario;
+//! use tonav::sim::Scenario;
 //! use tonav::mission::MissionConfig;
 //! use tonav::mission::robot::{CommandLog, summarize};
 //! use tonav::mission::robot::dry_run::{DryRunOptions, dry_run};
 //!
-//! let scenario = Scenario::from_file("tonav-hw/scenarios/drawer.toml")?;
+//! let scenario = Scenario::from_file("tonav-sim/scenarios/drawer.toml")?;
 //! let log = CommandLog::new();
 //! let run = dry_run(&scenario, &MissionConfig::default(), &DryRunOptions::default(), &log,
 //!                   &mut |_, line| println!("{line}"), &AtomicBool::new(false))?;
@@ -40,8 +40,8 @@ use tonav_core::Timestamp;
 use tonav_hw::piper::{
     FirmwareVersion, PiperArm, PiperConfig, VirtualPiper, VirtualPiperConfig, VirtualPiperStats,
 };
-use tonav_hw::sim::{Scenario, Sim, SimArm, SimError};
 use tonav_hw::{Arm, Clock, MobileBase, Odometry};
+use tonav_sim::{Scenario, Sim, SimArm, SimError};
 
 use super::super::devices::Robot;
 use super::super::pipeline::{MissionTask, run_mission};
@@ -124,7 +124,7 @@ type DryArm = PiperArm<RecordingBus<VirtualPiper<SimArm>, SimClock>, SimClock>;
 /// The simulated base with every twist recorded.
 #[derive(Debug)]
 struct RecordingSimBase {
-    base: tonav_hw::sim::SimBase,
+    base: tonav_sim::SimBase,
     clock: SimClock,
     log: CommandLog,
 }
@@ -333,8 +333,8 @@ mod go2 {
     use tonav_hw::go2::msg::ImuState;
     use tonav_hw::go2::sport::{api_id, parse_move_parameter};
     use tonav_hw::go2::{Go2Error, Go2Session, Request, SportModeState, SportTransport};
-    use tonav_hw::sim::SimBase;
     use tonav_hw::{Clock, ErrorType, MobileBase, Odometry};
+    use tonav_sim::SimBase;
 
     use super::super::{CommandLog, SentCommand};
     use super::SimClock;

@@ -1,0 +1,95 @@
+//! The demonstrator's joint trajectory: smooth interpolation between waypoints.
+
+use tonav_core::{JointVector, PIPER_ARM_JOINTS};
+
+use super::scenario::{ManipulationConfig, Waypoint};
+
+/// One sample of a joint trajectory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrajectorySample {
+    /// Joint positions, rad.
+    pub q_rad: JointVector<PIPER_ARM_JOINTS>,
+    /// Joint velocities, rad/s.
+    pub qd_rad_s: JointVector<PIPER_ARM_JOINTS>,
+    /// Gripper opening, m.
+    pub gripper_m: f64,
+}
+
+/// A joint trajectory through waypoints, each segment a quintic "smoothstep" (zero
+/// velocity and acceleration at every waypoint), held at the last waypoint afterwards.
+///
+/// ```
+/// use tonav_sim::{JointTrajectory, Waypoint};
+/// let traj = JointTrajectory::new(vec![
+///     Waypoint { t_s: 0.0, q_rad: [0.0; 6], gripper_m: 0.0 },
+///     Waypoint { t_s: 1.0, q_rad: [1.0, 0.0, 0.0, 0.0, 0.0, 0.0], gripper_m: 0.0 },
+/// ]).unwrap();
+/// assert!((traj.sample(0.5).q_rad[0] - 0.5).abs() < 1e-12);
+/// assert_eq!(traj.sample(2.0).q_rad[0], 1.0);
+/// assert_eq!(traj.duration_s(), 1.0);
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointTrajectory {
+    waypoints: Vec<Waypoint>,
+}
+
+impl JointTrajectory {
+    /// A trajectory through `waypoints` (strictly increasing times, at least one);
+    /// `None` otherwise.
+    #[must_use]
+    pub fn new(waypoints: Vec<Waypoint>) -> Option<Self> {
+        let ordered = waypoints.windows(2).all(|w| w[0].t_s < w[1].t_s);
+        (!waypoints.is_empty() && ordered).then_some(Self { waypoints })
+    }
+
+    /// The scenario's demonstration (validated scenarios always have one).
+    #[must_use]
+    pub fn from_manipulation(m: &ManipulationConfig) -> Option<Self> {
+        Self::new(m.waypoints.clone())
+    }
+
+    /// Time of the last waypoint, s.
+    #[must_use]
+    pub fn duration_s(&self) -> f64 {
+        self.waypoints.last().map_or(0.0, |w| w.t_s)
+    }
+
+    /// The sample at `t_s` seconds from the start.
+    #[must_use]
+    pub fn sample(&self, t_s: f64) -> TrajectorySample {
+        let hold = |w: &Waypoint| TrajectorySample {
+            q_rad: JointVector::from(w.q_rad),
+            qd_rad_s: JointVector::zeros(),
+            gripper_m: w.gripper_m,
+        };
+        let (Some(first), Some(last)) = (self.waypoints.first(), self.waypoints.last()) else {
+            return TrajectorySample {
+                q_rad: JointVector::zeros(),
+                qd_rad_s: JointVector::zeros(),
+                gripper_m: 0.0,
+            };
+        };
+        if t_s.is_nan() || t_s <= first.t_s {
+            return hold(first);
+        }
+        if t_s >= last.t_s {
+            return hold(last);
+        }
+        let k = self
+            .waypoints
+            .partition_point(|w| w.t_s <= t_s)
+            .saturating_sub(1);
+        let (a, b) = (&self.waypoints[k], &self.waypoints[k + 1]);
+        let span = b.t_s - a.t_s;
+        let s = (t_s - a.t_s) / span;
+        let blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+        let dblend = 30.0 * s * s * (1.0 - s) * (1.0 - s) / span;
+        let qa = JointVector::from(a.q_rad);
+        let qb = JointVector::from(b.q_rad);
+        TrajectorySample {
+            q_rad: qa + (qb - qa) * blend,
+            qd_rad_s: (qb - qa) * dblend,
+            gripper_m: a.gripper_m + (b.gripper_m - a.gripper_m) * blend,
+        }
+    }
+}
