@@ -185,7 +185,10 @@ fn observation_blackout_during_the_approach_is_a_measurement_timeout_safe_stop()
         .iter()
         .find(|x| x.stage == Stage::Approach && x.t_s > 12.0 && x.t_s < 14.5)
         .expect("no safe stop in the blackout");
-    assert_eq!(stop.reason, SafeStopReason::MeasurementTimeout);
+    assert_eq!(
+        stop.reason,
+        SafeStopReason::Controller(tonav::control::SafeStopReason::MeasurementTimeout)
+    );
     assert!(stop.duration_s > 1.0, "{stop:?}");
     // Zero twist throughout the stop.
     let during: Vec<_> = run
@@ -243,6 +246,17 @@ fn configuration_round_trips_and_bad_fields_are_named() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("manipulation.stand_off_m"), "{err}");
+    // The estimator's history must hold the longest delay it fuses at the control rate
+    // (at 1 kHz a 0.5 s old measurement used to be dropped silently as unusable).
+    let mut fast = MissionConfig::default();
+    fast.control.control_rate_hz = 1000.0;
+    let err = fast.validate().unwrap_err().to_string();
+    assert!(
+        err.contains("filter.max_measurement_age_s") && err.contains("502 control ticks"),
+        "{err}"
+    );
+    fast.filter.max_measurement_age_s = 0.2;
+    fast.validate().unwrap();
     // Read from a file, every error names the file (it used to say "(file)").
     let path = std::env::temp_dir().join(format!("tonav-bad-config-{}.toml", std::process::id()));
     for (text, field) in [

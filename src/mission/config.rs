@@ -59,6 +59,12 @@ fn non_negative(field: &str, v: f64) -> Result<(), MissionError> {
     }
 }
 
+/// Control ticks of history the mission's estimator keeps (odometry and filter
+/// snapshots): at the default 220 Hz, 1.16 s, against the default 0.5 s
+/// `filter.max_measurement_age_s`. [`MissionConfig::validate`] refuses a rate and age
+/// whose delays would not fit.
+pub const FILTER_HISTORY_TICKS: usize = 256;
+
 /// The control loop.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -785,11 +791,35 @@ impl MissionConfig {
         }
         non_negative("perception.obstacle_radius_m", p.obstacle_radius_m)?;
         self.filter.to_config()?;
+        self.check_filter_history()?;
         self.subgoal.to_config()?;
         self.approach.to_config(None)?;
         self.safety.to_config()?;
         self.manipulation.gains()?;
         self.manipulation.executor()?;
+        Ok(())
+    }
+
+    /// The estimator keeps one snapshot per control tick for
+    /// [`FILTER_HISTORY_TICKS`] ticks: a measurement delayed by up to
+    /// `filter.max_measurement_age_s` (the longest delay worth fusing) must still find its
+    /// capture instant in that history, or it would be dropped as unusable.
+    fn check_filter_history(&self) -> Result<(), MissionError> {
+        // Two ticks of margin: the tick before the capture and the current one.
+        let needed =
+            (self.control.control_rate_hz * self.filter.max_measurement_age_s).ceil() + 2.0;
+        if needed > FILTER_HISTORY_TICKS as f64 {
+            return Err(MissionError::config(
+                "filter.max_measurement_age_s",
+                format!(
+                    "at loop.control_rate_hz = {} a delay of {} s spans {needed} control ticks, \
+                     more than the estimator's history of {FILTER_HISTORY_TICKS}; lower the \
+                     rate or the age",
+                    short_number(self.control.control_rate_hz),
+                    short_number(self.filter.max_measurement_age_s),
+                ),
+            ));
+        }
         Ok(())
     }
 

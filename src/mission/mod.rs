@@ -32,6 +32,7 @@ mod act_source;
 mod config;
 mod devices;
 mod error;
+mod perception;
 mod pipeline;
 mod report;
 pub mod robot;
@@ -44,8 +45,8 @@ pub use act_source::{
     MAX_ASPECT_MISMATCH, STATE_KEY, check_robot_fit,
 };
 pub use config::{
-    ApproachSettings, DelaySetting, FilterSettings, LoopSettings, ManipulationSettings,
-    MissionConfig, PerceptionSettings, SafetySettings, SubgoalSettings,
+    ApproachSettings, DelaySetting, FILTER_HISTORY_TICKS, FilterSettings, LoopSettings,
+    ManipulationSettings, MissionConfig, PerceptionSettings, SafetySettings, SubgoalSettings,
 };
 pub use devices::{
     ArmChunk, CHUNK_LEN, ChunkSource, DemonstratorSource, Monitor, Pacer, Robot, TickRecord,

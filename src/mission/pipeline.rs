@@ -5,24 +5,24 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use tonav_control::{
     AamController, AamMode, ControlError, Footprint, ImpedanceController, ImpedanceReference,
-    MitRanges, Obstacle, SafetyFilter, SafetyVerdict, SubgoalExecutor, SubgoalStatus,
-    nearest_points_as_obstacles, planar_pose,
+    MitRanges, SafetyFilter, SafetyVerdict, SubgoalExecutor, SubgoalStatus, planar_pose,
 };
-use tonav_core::nalgebra::{Isometry3, Point2, Vector3};
+use tonav_core::nalgebra::{Isometry3, Vector3};
 use tonav_core::{
-    BaseTwist, CameraIntrinsics, CameraMotion, DepthImage, DepthRange, JointLimits, JointVector,
-    MaskObservation, NavStep, PIPER_ARM_JOINTS, Pose3, TimeDelta, Timestamp,
+    BaseTwist, CameraIntrinsics, CameraMotion, JointLimits, JointVector, NavStep, PIPER_ARM_JOINTS,
+    Pose3, TimeDelta, Timestamp,
 };
-use tonav_filter::{EgoMotionKf, GateOutcome, PointObservation};
+use tonav_filter::{EgoMotionKf, GateOutcome};
 use tonav_hw::{Arm, MobileBase, RgbdCamera, Segmenter};
 use tonav_policy::executor::{ChunkExecutor, ChunkVelocities};
 
 use super::devices::{CHUNK_LEN, ChunkSource, Monitor, Pacer, Robot, TickRecord};
+use super::perception::{FrameOutcome, PerceptionFrontEnd, TargetSighting};
 use super::report::{
     ManipulationMetrics, MissionReport, PerceptionMetrics, PlannerKind, PoseError, SafeStopReason,
     SafeStopRecord, Stage, StageRecord,
 };
-use super::{MissionConfig, MissionError};
+use super::{FILTER_HISTORY_TICKS, MissionConfig, MissionError};
 
 /// What the mission is asked to do.
 #[derive(Clone, Debug, PartialEq)]
@@ -58,9 +58,6 @@ pub fn step_text(step: &NavStep) -> String {
     }
 }
 
-/// The latest camera frames' depth, kept until the segmenter answers for them.
-const DEPTH_FRAMES: usize = 24;
-
 /// A latched obstacle stop clears once the clearance exceeds the margin by this, m.
 const LATCH_CLEAR_M: f64 = 0.15;
 
@@ -89,16 +86,9 @@ struct Runner<'a, A, B, C, S, P, M> {
     start: Timestamp,
     now: Timestamp,
     stage: Stage,
-    filter: EgoMotionKf<f64, 256, 8>,
+    filter: EgoMotionKf<f64, FILTER_HISTORY_TICKS, 8>,
     odom: Pose3,
-    last_frame: Option<Timestamp>,
-    frames_seen: u64,
-    depth_ring: VecDeque<(Timestamp, Vec<f32>)>,
-    scratch: Vec<f32>,
-    obstacles: Vec<Obstacle>,
-    /// Smallest clearance from the footprint to the depth cloud, m (infinite: none).
-    clearance_m: f64,
-    footprint: Footprint,
+    front_end: PerceptionFrontEnd,
     safety: Option<SafetyFilter>,
     last_twist: BaseTwist,
     blocked: Blocked,
@@ -171,152 +161,65 @@ where
         Ok(())
     }
 
-    /// Camera frames, segmentation requests and answers, the depth cloud.
+    /// Camera frames, segmentation requests and answers, the depth cloud; fuses each
+    /// sighting of the target and counts what could not be used.
     fn perceive(&mut self) -> Result<(), MissionError> {
         self.fused_this_tick = None;
-        let p = &self.config.perception;
         let frame = self
             .robot
             .camera
             .capture()
             .map_err(|e| MissionError::device("camera", &e))?;
-        if self.last_frame != Some(frame.stamp) {
-            self.last_frame = Some(frame.stamp);
-            self.frames_seen += 1;
-            let (w, h) = frame.intrinsics.size();
-            let n = (w as usize) * (h as usize);
-            let mut buf = if self.depth_ring.len() >= DEPTH_FRAMES {
-                self.depth_ring
-                    .pop_front()
-                    .map(|(_, b)| b)
-                    .unwrap_or_default()
-            } else {
-                Vec::with_capacity(n)
-            };
-            buf.clear();
-            buf.extend((0..n).map(|i| frame.depth.depth_m(i).map_or(f32::NAN, |d| d as f32)));
-            // Depth-cloud obstacles for the safety filter, in the base frame now.
-            let range = DepthRange::new(p.min_depth_m, p.max_depth_m)
-                .map_err(|e| MissionError::config("perception.min_depth_m", e.to_string()))?;
-            let stride = p.obstacle_stride_px.max(1) as usize;
-            let mut points = Vec::new();
-            for v in (0..h as usize).step_by(stride) {
-                for u in (0..w as usize).step_by(stride) {
-                    let d = f64::from(buf[v * w as usize + u]);
-                    if !range.contains(d) {
-                        continue;
-                    }
-                    let Some(pc) = frame
-                        .intrinsics
-                        .back_project(&Point2::new(u as f64, v as f64), d)
-                    else {
-                        continue;
-                    };
-                    let pb = self.robot.base_from_camera * pc;
-                    if pb.z >= p.obstacle_min_height_m && pb.z <= p.obstacle_max_height_m {
-                        points.push(pb);
-                    }
-                }
-            }
-            self.clearance_m = points
-                .iter()
-                .map(|q| self.footprint.distance_to_point(q) - p.obstacle_radius_m)
-                .fold(f64::INFINITY, f64::min);
-            self.obstacles = nearest_points_as_obstacles(
-                &points,
-                &self.footprint,
-                self.config.safety.influence_m,
-                p.obstacle_radius_m,
-                p.obstacle_max_points,
-            )
-            .unwrap_or_default();
-            let submit = self
-                .frames_seen
-                .is_multiple_of(u64::from(p.segment_every_frames.max(1)));
-            if submit {
-                self.robot
-                    .segmenter
-                    .submit(&frame, &self.query)
-                    .map_err(|e| MissionError::device("segmenter", &e))?;
-                self.perception.submitted += 1;
-            }
-            self.depth_ring.push_back((frame.stamp, buf));
-        }
-        let (w, h) = self.intrinsics.size();
-        let range = DepthRange::new(p.min_depth_m, p.max_depth_m)
-            .map_err(|e| MissionError::config("perception.min_depth_m", e.to_string()))?;
-        loop {
-            let answer = self
-                .robot
+        if self.front_end.on_frame(&frame) == (FrameOutcome::New { submit: true }) {
+            self.robot
                 .segmenter
-                .poll()
+                .submit(&frame, &self.query)
                 .map_err(|e| MissionError::device("segmenter", &e))?;
-            let Some(answer) = answer else { break };
-            let Some(mask) = answer.mask else {
-                self.perception.unusable += 1;
-                continue;
-            };
-            self.perception.masks += 1;
-            let Some((_, depth)) = self
-                .depth_ring
-                .iter()
-                .find(|(t, _)| *t == answer.captured_at)
-            else {
-                self.perception.unusable += 1;
-                continue;
-            };
-            let Ok(depth) = DepthImage::from_metres(w, h, depth) else {
-                self.perception.unusable += 1;
-                continue;
-            };
-            let obs = match MaskObservation::from_mask(
-                &mask,
-                &depth,
-                &self.intrinsics,
-                &range,
-                &mut self.scratch,
-            ) {
-                Ok(o) => o,
-                Err(_) => {
-                    self.perception.unusable += 1;
-                    continue;
-                }
-            };
-            let depth_std = p.depth_std_m + p.depth_std_per_m * obs.depth_m;
-            let Ok(point) = PointObservation::from_mask(
-                answer.captured_at,
-                &obs,
-                &self.intrinsics,
-                p.pixel_std_px,
-                depth_std,
-            ) else {
-                self.perception.unusable += 1;
-                continue;
-            };
-            match self.filter.update(&point) {
-                Ok(GateOutcome::Rejected { .. }) => {
-                    self.perception.gated += 1;
-                    self.consecutive_gated += 1;
-                    // A track started from an outlier gates every true observation:
-                    // after a few rejections in a row, start again.
-                    if self.consecutive_gated >= 5 {
-                        self.filter.clear_target();
-                        self.consecutive_gated = 0;
-                    }
-                }
-                Ok(_) => {
-                    self.perception.fused += 1;
-                    self.consecutive_gated = 0;
-                    let delay = secs_since(self.now, answer.captured_at);
-                    self.delay_sum_s += delay;
-                    let c = obs.point_camera;
-                    self.fused_this_tick =
-                        Some((secs_since(answer.captured_at, self.start), [c.x, c.y, c.z]));
-                }
+            self.perception.submitted += 1;
+        }
+        while let Some(answer) = self
+            .robot
+            .segmenter
+            .poll()
+            .map_err(|e| MissionError::device("segmenter", &e))?
+        {
+            if answer.mask.is_some() {
+                self.perception.masks += 1;
+            }
+            match self
+                .front_end
+                .sighting(answer.captured_at, answer.mask.as_ref())
+            {
+                Ok(sighting) => self.fuse(&sighting),
                 Err(_) => self.perception.unusable += 1,
             }
         }
         Ok(())
+    }
+
+    /// Fuses one sighting into the estimator.
+    fn fuse(&mut self, sighting: &TargetSighting) {
+        let captured_at = sighting.observation.capture;
+        match self.filter.update(&sighting.observation) {
+            Ok(GateOutcome::Rejected { .. }) => {
+                self.perception.gated += 1;
+                self.consecutive_gated += 1;
+                // A track started from an outlier gates every true observation:
+                // after a few rejections in a row, start again.
+                if self.consecutive_gated >= 5 {
+                    self.filter.clear_target();
+                    self.consecutive_gated = 0;
+                }
+            }
+            Ok(_) => {
+                self.perception.fused += 1;
+                self.consecutive_gated = 0;
+                self.delay_sum_s += secs_since(self.now, captured_at);
+                self.fused_this_tick =
+                    Some((secs_since(captured_at, self.start), sighting.point_camera_m));
+            }
+            Err(_) => self.perception.unusable += 1,
+        }
     }
 
     /// The safety filter on `desired`; returns the twist to send and whether the base
@@ -332,13 +235,13 @@ where
             filter.reset();
             self.blocked.since = None;
             if self.blocked.latched
-                && self.clearance_m > self.config.safety.margin_m + LATCH_CLEAR_M
+                && self.front_end.clearance_m() > self.config.safety.margin_m + LATCH_CLEAR_M
             {
                 self.blocked.latched = false;
             }
             return (BaseTwist::ZERO, self.blocked.latched);
         }
-        let out = filter.filter(desired, self.period, &self.obstacles);
+        let out = filter.filter(desired, self.period, self.front_end.obstacles());
         let want = desired.vx_m_s.hypot(desired.vy_m_s);
         let got = out.twist.vx_m_s.hypot(out.twist.vy_m_s);
         let throttled = matches!(out.verdict, SafetyVerdict::Modified { .. })
@@ -747,12 +650,6 @@ where
     }
 }
 
-fn wrap(a: f64) -> f64 {
-    use core::f64::consts::{PI, TAU};
-    let w = (a + PI).rem_euclid(TAU) - PI;
-    if w <= -PI { w + TAU } else { w }
-}
-
 /// The final base pose against the ready pose, in the ready pose's frame.
 #[must_use]
 pub fn pose_error(world_from_base: &Pose3, world_from_ready: &Pose3) -> PoseError {
@@ -761,7 +658,7 @@ pub fn pose_error(world_from_base: &Pose3, world_from_ready: &Pose3) -> PoseErro
     let (dx, dy) = (x - rx, y - ry);
     let (s, c) = ryaw.sin_cos();
     PoseError {
-        yaw_error_rad: wrap(yaw - ryaw),
+        yaw_error_rad: tonav_core::wrap_angle(yaw - ryaw),
         lateral_error_m: -s * dx + c * dy,
         stand_off_error_m: c * dx + s * dy,
     }
@@ -824,7 +721,13 @@ where
         .read_odometry()
         .map_err(|e| MissionError::device("base", &e))?
         .world_from_base;
-    let (w, h) = intrinsics.size();
+    let front_end = PerceptionFrontEnd::new(
+        &config.perception,
+        intrinsics,
+        robot.base_from_camera,
+        footprint,
+        config.safety.influence_m,
+    )?;
     let mut runner = Runner {
         config,
         robot,
@@ -840,13 +743,7 @@ where
         stage: Stage::Plan,
         filter,
         odom,
-        last_frame: None,
-        frames_seen: 0,
-        depth_ring: VecDeque::with_capacity(DEPTH_FRAMES),
-        scratch: vec![0.0; (w as usize) * (h as usize)],
-        obstacles: Vec::new(),
-        clearance_m: f64::INFINITY,
-        footprint,
+        front_end,
         safety,
         last_twist: BaseTwist::ZERO,
         blocked: Blocked {

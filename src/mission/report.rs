@@ -137,27 +137,19 @@ impl core::fmt::Display for Stage {
     }
 }
 
-/// Why the base was stopped.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
+/// Why the base was stopped: the approach controller's own reason, or one of the
+/// mission's stages.
+///
+/// In the report it is one snake_case string (`"measurement_timeout"`,
+/// `"obstacle_blocking"`, …): a controller reason writes its
+/// [`tonav_control::SafeStopReason::as_str`] name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[non_exhaustive]
 pub enum SafeStopReason {
-    /// The estimator has no target.
-    NoEstimate,
-    /// The estimator never fused a measurement.
-    NoMeasurement,
-    /// The last fused measurement is too old (perception blackout).
-    MeasurementTimeout,
-    /// The estimate is stale.
-    EstimateStale,
-    /// The estimate's covariance is too large.
-    Uncertain,
-    /// The estimate is not finite.
-    NonFinite,
-    /// The target is behind the camera.
-    BehindCamera,
-    /// The target projects outside the image.
-    OutOfImage,
+    /// The approach controller stopped the base (the estimate was unreliable, or its
+    /// clock went backwards). A safety violation the mission reported to it is
+    /// [`SafeStopReason::ObstacleBlocking`] instead ([`SafeStopReason::from_aam`]).
+    Controller(tonav_control::SafeStopReason),
     /// The safety filter could not find a safe twist.
     SafetyFilterStopped,
     /// The safety filter held the base back from an obstacle for too long.
@@ -172,27 +164,28 @@ pub enum SafeStopReason {
     DeviceFault,
     /// The operator interrupted the mission (Ctrl-C).
     Interrupted,
-    /// The controller's clock went backwards.
-    ClockNotMonotonic,
 }
 
 impl SafeStopReason {
-    /// The reason for a stop of the approach controller.
+    /// The mission's own reasons (besides [`SafeStopReason::Controller`]).
+    const MISSION: [Self; 7] = [
+        Self::SafetyFilterStopped,
+        Self::ObstacleBlocking,
+        Self::SubgoalTimeout,
+        Self::SubgoalBlocked,
+        Self::ApproachTimeout,
+        Self::DeviceFault,
+        Self::Interrupted,
+    ];
+
+    /// The reason for a stop of the approach controller. Its `SafetyViolation` is the
+    /// safety filter holding the base back, which the mission reports as
+    /// [`SafeStopReason::ObstacleBlocking`] in every stage.
     #[must_use]
     pub fn from_aam(r: tonav_control::SafeStopReason) -> Self {
-        use tonav_control::SafeStopReason as A;
         match r {
-            A::NoEstimate => Self::NoEstimate,
-            A::NoMeasurement => Self::NoMeasurement,
-            A::MeasurementTimeout => Self::MeasurementTimeout,
-            A::EstimateStale => Self::EstimateStale,
-            A::Uncertain => Self::Uncertain,
-            A::NonFinite => Self::NonFinite,
-            A::BehindCamera => Self::BehindCamera,
-            A::OutOfImage => Self::OutOfImage,
-            A::SafetyViolation => Self::ObstacleBlocking,
-            A::ClockNotMonotonic => Self::ClockNotMonotonic,
-            _ => Self::DeviceFault,
+            tonav_control::SafeStopReason::SafetyViolation => Self::ObstacleBlocking,
+            r => Self::Controller(r),
         }
     }
 
@@ -200,31 +193,53 @@ impl SafeStopReason {
     /// or devices.
     #[must_use]
     pub fn is_perception(self) -> bool {
-        matches!(
-            self,
-            Self::NoEstimate
-                | Self::NoMeasurement
-                | Self::MeasurementTimeout
-                | Self::EstimateStale
-                | Self::Uncertain
-                | Self::NonFinite
-                | Self::BehindCamera
-                | Self::OutOfImage
-        )
+        matches!(self, Self::Controller(r) if r.is_perception())
+    }
+
+    /// The snake_case name the report writes.
+    #[must_use]
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Controller(r) => r.as_str(),
+            Self::SafetyFilterStopped => "safety_filter_stopped",
+            Self::ObstacleBlocking => "obstacle_blocking",
+            Self::SubgoalTimeout => "subgoal_timeout",
+            Self::SubgoalBlocked => "subgoal_blocked",
+            Self::ApproachTimeout => "approach_timeout",
+            Self::DeviceFault => "device_fault",
+            Self::Interrupted => "interrupted",
+        }
+    }
+
+    /// The reason named `name` ([`SafeStopReason::as_str`]), if any.
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<Self> {
+        tonav_control::SafeStopReason::ALL
+            .into_iter()
+            .map(Self::Controller)
+            .chain(Self::MISSION)
+            .find(|r| r.as_str() == name)
+    }
+}
+
+impl Serialize for SafeStopReason {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.as_str())
+    }
+}
+
+impl<'de> Deserialize<'de> for SafeStopReason {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        Self::from_name(&name)
+            .ok_or_else(|| serde::de::Error::custom(format!("unknown safe-stop reason `{name}`")))
     }
 }
 
 impl core::fmt::Display for SafeStopReason {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        let s = match self {
-            Self::NoEstimate => "no estimate",
-            Self::NoMeasurement => "no measurement",
-            Self::MeasurementTimeout => "measurement timeout",
-            Self::EstimateStale => "estimate stale",
-            Self::Uncertain => "estimate uncertain",
-            Self::NonFinite => "estimate not finite",
-            Self::BehindCamera => "target behind camera",
-            Self::OutOfImage => "target out of image",
+        f.write_str(match self {
+            Self::Controller(r) => return r.fmt(f),
             Self::SafetyFilterStopped => "safety filter stopped",
             Self::ObstacleBlocking => "obstacle blocking",
             Self::SubgoalTimeout => "sub-goal timeout",
@@ -232,9 +247,7 @@ impl core::fmt::Display for SafeStopReason {
             Self::ApproachTimeout => "approach timeout",
             Self::DeviceFault => "device fault",
             Self::Interrupted => "interrupted",
-            Self::ClockNotMonotonic => "clock not monotonic",
-        };
-        f.write_str(s)
+        })
     }
 }
 
@@ -548,4 +561,60 @@ pub fn format_table(r: &MissionReport) -> String {
         let _ = writeln!(out, "  {k:<width$}  {v}");
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SafeStopReason;
+
+    /// Every name the README's report schema lists, as reports written before the mission
+    /// reason wrapped the controller's spelled them.
+    const SCHEMA_NAMES: [&str; 16] = [
+        "measurement_timeout",
+        "uncertain",
+        "no_estimate",
+        "no_measurement",
+        "estimate_stale",
+        "non_finite",
+        "behind_camera",
+        "out_of_image",
+        "safety_filter_stopped",
+        "obstacle_blocking",
+        "subgoal_timeout",
+        "subgoal_blocked",
+        "approach_timeout",
+        "device_fault",
+        "interrupted",
+        "clock_not_monotonic",
+    ];
+
+    #[test]
+    fn reports_written_before_still_read_and_write_the_same_names() {
+        for name in SCHEMA_NAMES {
+            let json = format!("\"{name}\"");
+            let r: SafeStopReason = serde_json::from_str(&json).unwrap();
+            assert_eq!(serde_json::to_string(&r).unwrap(), json);
+        }
+        assert!(serde_json::from_str::<SafeStopReason>("\"no_such_reason\"").is_err());
+    }
+
+    #[test]
+    fn every_reason_has_its_own_name() {
+        let all: Vec<SafeStopReason> = tonav_control::SafeStopReason::ALL
+            .into_iter()
+            .map(SafeStopReason::Controller)
+            .chain(SafeStopReason::MISSION)
+            .collect();
+        for r in &all {
+            assert_eq!(SafeStopReason::from_name(r.as_str()), Some(*r), "{r}");
+        }
+        let mut names: Vec<&str> = all.iter().map(|r| r.as_str()).collect();
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), all.len());
+        assert_eq!(
+            SafeStopReason::from_aam(tonav_control::SafeStopReason::SafetyViolation),
+            SafeStopReason::ObstacleBlocking
+        );
+    }
 }

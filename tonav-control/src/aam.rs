@@ -25,11 +25,8 @@ use tonav_core::{BaseTwist, CameraIntrinsics, Pose3, TargetEstimate, TimeDelta, 
 
 use crate::ControlError;
 
-/// Maximum reach of the AgileX Piper, m: shoulder-to-flange length from the
-/// Denavit-Hartenberg parameters in AgileX's `piper_sdk` (`kinematics/piper_fk.py`):
-/// upper arm 0.28503 m, elbow offset 0.02198 m and forearm 0.25075 m
-/// (`hypot` = 0.25171 m), wrist-to-flange 0.091 m; sum 0.628 m (AgileX quotes 626 mm).
-pub const PIPER_REACH_M: f64 = 0.628;
+/// Maximum reach of the AgileX Piper, m (defined in `tonav-core` with its other facts).
+pub use tonav_core::PIPER_REACH_M;
 
 /// Fraction of the arm's reach at which the target should sit, 0.7: the paper asks that
 /// "the end-effector remains within a suitable operating range while avoiding excessive
@@ -90,6 +87,63 @@ pub enum SafeStopReason {
     SafetyViolation,
     /// `now` went backwards between two steps.
     ClockNotMonotonic,
+}
+
+impl SafeStopReason {
+    /// Every reason, in declaration order.
+    pub const ALL: [Self; 10] = [
+        Self::NoEstimate,
+        Self::NoMeasurement,
+        Self::MeasurementTimeout,
+        Self::EstimateStale,
+        Self::Uncertain,
+        Self::NonFinite,
+        Self::BehindCamera,
+        Self::OutOfImage,
+        Self::SafetyViolation,
+        Self::ClockNotMonotonic,
+    ];
+
+    /// The reason's snake_case name, as reports and logs write it (`"no_estimate"`, …).
+    #[must_use]
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Self::NoEstimate => "no_estimate",
+            Self::NoMeasurement => "no_measurement",
+            Self::MeasurementTimeout => "measurement_timeout",
+            Self::EstimateStale => "estimate_stale",
+            Self::Uncertain => "uncertain",
+            Self::NonFinite => "non_finite",
+            Self::BehindCamera => "behind_camera",
+            Self::OutOfImage => "out_of_image",
+            Self::SafetyViolation => "safety_violation",
+            Self::ClockNotMonotonic => "clock_not_monotonic",
+        }
+    }
+
+    /// `true` for reasons about the target estimate (perception), `false` for a safety
+    /// violation and the clock.
+    #[must_use]
+    pub const fn is_perception(self) -> bool {
+        !matches!(self, Self::SafetyViolation | Self::ClockNotMonotonic)
+    }
+}
+
+impl core::fmt::Display for SafeStopReason {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            Self::NoEstimate => "no estimate",
+            Self::NoMeasurement => "no measurement",
+            Self::MeasurementTimeout => "measurement timeout",
+            Self::EstimateStale => "estimate stale",
+            Self::Uncertain => "estimate uncertain",
+            Self::NonFinite => "estimate not finite",
+            Self::BehindCamera => "target behind camera",
+            Self::OutOfImage => "target out of image",
+            Self::SafetyViolation => "safety constraint violated",
+            Self::ClockNotMonotonic => "clock not monotonic",
+        })
+    }
 }
 
 /// The controller's mode.

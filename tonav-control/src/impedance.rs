@@ -8,7 +8,7 @@
 //! references identically, so for any state where the total torque does not saturate
 //! they give the same torque (a property test checks this).
 
-use tonav_core::{JointLimits, JointState, JointVector, MitCommand};
+use tonav_core::{JointLimits, JointState, JointVector, MitCommand, MitRanges};
 
 use crate::ControlError;
 
@@ -117,36 +117,6 @@ impl<const N: usize> ImpedanceGains<N> {
             mode: ImpedanceMode::PositionOnly,
         }
     }
-}
-
-/// The ranges a motor driver's MIT command accepts (its CAN encoding maps each field
-/// linearly over such a range). Values outside them cannot be sent.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-pub struct MitRanges {
-    /// Position range, rad.
-    pub position_rad: (f64, f64),
-    /// Velocity range, rad/s.
-    pub velocity_rad_s: (f64, f64),
-    /// Largest position gain, N·m/rad.
-    pub kp_max: f64,
-    /// Largest velocity gain, N·m·s/rad.
-    pub kd_max: f64,
-    /// Feed-forward torque range, N·m.
-    pub torque_nm: (f64, f64),
-}
-
-impl MitRanges {
-    /// The Piper's MIT ranges as encoded by `piper_sdk` 0.6.2 (legacy firmware frame):
-    /// p ±12.5 rad, v ±45 rad/s, kp 0–500, kd 0–5 (the SDK's range is ±5; a negative
-    /// damping gain is never sent), t ±8 N·m.
-    pub const PIPER: Self = Self {
-        position_rad: (-12.5, 12.5),
-        velocity_rad_s: (-45.0, 45.0),
-        kp_max: 500.0,
-        kd_max: 5.0,
-        torque_nm: (-8.0, 8.0),
-    };
 }
 
 /// The references of one control tick: position, velocity and feed-forward torque per joint.

@@ -22,14 +22,18 @@ pub use aam::{
 pub use error::ControlError;
 pub use impedance::{
     ImpedanceController, ImpedanceGains, ImpedanceMode, ImpedanceOutput, ImpedanceReference,
-    JointSet, MitOutput, MitRanges,
+    JointSet, MitOutput,
 };
 #[cfg(feature = "qp")]
 pub use safety::{
     Footprint, Obstacle, SafetyFilter, SafetyFilterConfig, SafetyOutput, SafetyVerdict,
     SolverFailure, StopReason, nearest_points_as_obstacles,
 };
-pub use subgoal::{StepOverrides, SubgoalConfig, SubgoalExecutor, SubgoalStatus, planar_pose};
+pub use subgoal::{StepOverrides, SubgoalConfig, SubgoalExecutor, SubgoalStatus};
+/// The MIT command ranges (defined in `tonav-core` with the Piper's other facts).
+pub use tonav_core::MitRanges;
+/// Planar pose of a base (defined in `tonav-core` beside the one angle wrap).
+pub use tonav_core::planar_pose;
 pub use velocity_reference::{
     GapPolicy, VelocityReference, VelocityReferenceConfig, VelocitySample,
 };

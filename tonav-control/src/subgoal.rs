@@ -10,8 +10,7 @@
 //!
 //! Odometry is `world_from_base` as a [`Pose3`]; only its planar part (x, y, yaw) is used.
 
-use nalgebra::Vector3;
-use tonav_core::{BaseTwist, NavStep, Pose3, TimeDelta, Timestamp};
+use tonav_core::{BaseTwist, NavStep, Pose3, TimeDelta, Timestamp, planar_pose, wrap_angle};
 
 use crate::ControlError;
 use crate::aam::rate_limit;
@@ -162,25 +161,6 @@ pub enum SubgoalStatus {
     Done,
     /// An [`NavStep::Approach`]: hand the base to the approach controller.
     HandOver,
-}
-
-/// `(x_m, y_m, yaw_rad)` of a `world_from_base` pose: its translation and the heading
-/// of its x axis in the world's x-y plane.
-#[must_use]
-pub fn planar_pose(world_from_base: &Pose3) -> (f64, f64, f64) {
-    let t = world_from_base.translation.vector;
-    let heading = world_from_base.rotation * Vector3::x();
-    (t.x, t.y, libm::atan2(heading.y, heading.x))
-}
-
-fn wrap_angle(a: f64) -> f64 {
-    let w = libm::remainder(a, core::f64::consts::TAU);
-    // remainder gives [-pi, pi]; fold +pi to -pi for a half-open range.
-    if w >= core::f64::consts::PI {
-        w - core::f64::consts::TAU
-    } else {
-        w
-    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -591,16 +571,6 @@ fn finite_pose(world_from_base: &Pose3) -> Result<(f64, f64, f64), ControlError>
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn wrap_angle_range() {
-        use core::f64::consts::PI;
-        for a in [-7.0, -PI, -1.0, 0.0, 1.0, PI, 3.5, 10.0] {
-            let w = wrap_angle(a);
-            assert!((-PI..PI).contains(&w), "{a} -> {w}");
-            assert!(libm::fabs(libm::sin(w) - libm::sin(a)) < 1e-12);
-        }
-    }
 
     #[test]
     fn invalid_steps_are_rejected() {

@@ -4,11 +4,6 @@ use nalgebra::SVector;
 
 use crate::{CoreError, Timestamp};
 
-/// Number of revolute joints of an AgileX Piper arm.
-pub const PIPER_ARM_JOINTS: usize = 6;
-/// Piper joints plus its gripper, the vector size that policies and recordings use.
-pub const PIPER_JOINTS_WITH_GRIPPER: usize = PIPER_ARM_JOINTS + 1;
-
 /// A vector with one value per joint (rad, rad/s or N·m depending on use).
 pub type JointVector<const N: usize> = SVector<f64, N>;
 
@@ -73,10 +68,10 @@ pub(crate) fn all_finite<const N: usize>(v: &JointVector<N>) -> bool {
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct JointLimits<const N: usize> {
-    position_min_rad: JointVector<N>,
-    position_max_rad: JointVector<N>,
-    velocity_max_rad_s: JointVector<N>,
-    effort_max_nm: JointVector<N>,
+    pub(crate) position_min_rad: JointVector<N>,
+    pub(crate) position_max_rad: JointVector<N>,
+    pub(crate) velocity_max_rad_s: JointVector<N>,
+    pub(crate) effort_max_nm: JointVector<N>,
 }
 
 impl<const N: usize> JointLimits<N> {
@@ -170,22 +165,6 @@ impl<const N: usize> JointLimits<N> {
         JointVector::from_fn(|i, _| {
             effort_nm[i].clamp(-self.effort_max_nm[i], self.effort_max_nm[i])
         })
-    }
-}
-
-impl JointLimits<PIPER_ARM_JOINTS> {
-    /// The Piper's joint ranges as AgileX's SDK (`piper_sdk` 0.6, `piper_param_manager.py`)
-    /// states them, with a velocity limit of 3 rad/s and an effort limit of 10 N·m per
-    /// joint (conservative values for a low-cost arm; tune them for your unit).
-    #[must_use]
-    #[allow(clippy::approx_constant)] // 3.14 is the SDK's literal value, not pi
-    pub fn piper() -> Self {
-        Self {
-            position_min_rad: JointVector::from([-2.6179, 0.0, -2.967, -1.745, -1.22, -2.094_39]),
-            position_max_rad: JointVector::from([2.6179, 3.14, 0.0, 1.745, 1.22, 2.094_39]),
-            velocity_max_rad_s: JointVector::repeat(3.0),
-            effort_max_nm: JointVector::repeat(10.0),
-        }
     }
 }
 

@@ -18,6 +18,8 @@ mod joint;
 mod mit;
 mod nav;
 mod perception;
+mod piper;
+mod planar;
 mod time;
 mod twist;
 
@@ -26,12 +28,14 @@ pub use camera::CameraIntrinsics;
 pub use error::CoreError;
 pub use estimate::TargetEstimate;
 pub use geometry::{CameraMotion, Pose3};
-pub use joint::{
-    JointLimits, JointState, JointVector, PIPER_ARM_JOINTS, PIPER_JOINTS_WITH_GRIPPER,
-};
-pub use mit::MitCommand;
+pub use joint::{JointLimits, JointState, JointVector};
+pub use mit::{MitCommand, MitRanges};
 pub use nav::NavStep;
 pub use perception::{DepthImage, DepthRange, Mask, MaskObservation, RgbImage};
+pub use piper::{
+    PIPER_ARM_JOINTS, PIPER_GRIPPER_MAX_OPENING_M, PIPER_JOINTS_WITH_GRIPPER, PIPER_REACH_M,
+};
+pub use planar::{planar_pose, wrap_angle};
 pub use time::{TimeDelta, Timestamp};
 pub use twist::BaseTwist;
 

@@ -39,3 +39,20 @@ impl MitCommand {
         self.kp * (self.p_des_rad - q_rad) + self.kd * (self.v_des_rad_s - qd_rad_s) + self.t_ff_nm
     }
 }
+
+/// The ranges a motor driver's MIT command accepts (its CAN encoding maps each field
+/// linearly over such a range). Values outside them cannot be sent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct MitRanges {
+    /// Position range, rad.
+    pub position_rad: (f64, f64),
+    /// Velocity range, rad/s.
+    pub velocity_rad_s: (f64, f64),
+    /// Largest position gain, N·m/rad.
+    pub kp_max: f64,
+    /// Largest velocity gain, N·m·s/rad.
+    pub kd_max: f64,
+    /// Feed-forward torque range, N·m.
+    pub torque_nm: (f64, f64),
+}

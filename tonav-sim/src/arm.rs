@@ -104,9 +104,6 @@ const PIPER_CHAIN: [LinkSpec; PIPER_ARM_JOINTS] = [
 /// Tool centre point (between the finger tips) in the `link6` frame, m.
 pub const TCP_IN_LINK6_M: [f64; 3] = [0.0, 0.0, 0.16];
 
-/// Largest gripper opening (jaw stroke), m.
-pub const GRIPPER_MAX_OPENING_M: f64 = 0.07;
-
 fn origin(spec: &LinkSpec) -> Pose3 {
     let [x, y, z] = spec.origin_xyz;
     let [r, p, yaw] = spec.origin_rpy;

@@ -41,7 +41,7 @@ impl Planar {
         Self {
             x: self.x + cy * dx - sy * dy,
             y: self.y + sy * dx + cy * dy,
-            yaw: wrap(self.yaw + dyaw),
+            yaw: tonav_core::wrap_angle(self.yaw + dyaw),
         }
     }
 
@@ -51,12 +51,6 @@ impl Planar {
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw),
         )
     }
-}
-
-fn wrap(a: f64) -> f64 {
-    let tau = core::f64::consts::TAU;
-    let w = (a + core::f64::consts::PI).rem_euclid(tau) - core::f64::consts::PI;
-    if w.is_finite() { w } else { 0.0 }
 }
 
 fn approach(current: f64, target: f64, tau_s: f64, max_accel: f64, dt: f64) -> f64 {

@@ -1,7 +1,7 @@
 //! The simulated devices: the traits of this crate implemented on a [`Sim`] world.
 
 use tonav_core::{
-    CameraIntrinsics, DepthImage, JointState, JointVector, MitCommand, PIPER_ARM_JOINTS,
+    CameraIntrinsics, DepthImage, JointState, JointVector, MitCommand, MitRanges, PIPER_ARM_JOINTS,
 };
 
 use super::SimError;
@@ -11,17 +11,6 @@ use tonav_hw::{
     Arm, ErrorType, GripperCommand, GripperState, MobileBase, Odometry, RgbImage, RgbdCamera,
     RgbdFrame,
 };
-
-/// Largest |p_des| the simulated drivers accept, rad (the Piper MIT frame's range).
-pub const MIT_P_MAX_RAD: f64 = 12.5;
-/// Largest |v_des|, rad/s.
-pub const MIT_V_MAX_RAD_S: f64 = 45.0;
-/// Largest kp, N·m/rad.
-pub const MIT_KP_MAX: f64 = 500.0;
-/// Largest kd, N·m·s/rad.
-pub const MIT_KD_MAX: f64 = 5.0;
-/// Largest |t_ff|, N·m.
-pub const MIT_T_MAX_NM: f64 = 18.0;
 
 fn quantise(x: f64, q: f64) -> f64 {
     if q > 0.0 { (x / q).round() * q } else { x }
@@ -42,17 +31,20 @@ impl SimArm {
     }
 }
 
+/// The simulated drivers accept what the Piper's MIT frame can carry
+/// ([`MitRanges::PIPER`]); anything else is an error, as the real driver's
+/// `RangePolicy::Reject` makes it.
 fn check_mit(c: &MitCommand) -> Result<(), SimError> {
+    let r = MitRanges::PIPER;
     let checks = [
-        ("p_des (rad)", c.p_des_rad, MIT_P_MAX_RAD, false),
-        ("v_des (rad/s)", c.v_des_rad_s, MIT_V_MAX_RAD_S, false),
-        ("kp (N·m/rad)", c.kp, MIT_KP_MAX, true),
-        ("kd (N·m·s/rad)", c.kd, MIT_KD_MAX, true),
-        ("t_ff (N·m)", c.t_ff_nm, MIT_T_MAX_NM, false),
+        ("p_des (rad)", c.p_des_rad, r.position_rad),
+        ("v_des (rad/s)", c.v_des_rad_s, r.velocity_rad_s),
+        ("kp (N·m/rad)", c.kp, (0.0, r.kp_max)),
+        ("kd (N·m·s/rad)", c.kd, (0.0, r.kd_max)),
+        ("t_ff (N·m)", c.t_ff_nm, r.torque_nm),
     ];
-    for (what, value, max, non_negative) in checks {
-        let bad = !value.is_finite() || value.abs() > max || (non_negative && value < 0.0);
-        if bad {
+    for (what, value, (min, max)) in checks {
+        if !(min..=max).contains(&value) {
             return Err(SimError::LimitExceeded { what, value });
         }
     }
@@ -171,7 +163,7 @@ impl Arm<PIPER_ARM_JOINTS> for SimArm {
     }
 
     fn send_gripper(&mut self, command: &GripperCommand) -> Result<(), SimError> {
-        let max = super::arm::GRIPPER_MAX_OPENING_M;
+        let max = tonav_core::PIPER_GRIPPER_MAX_OPENING_M;
         if !(command.opening_m.is_finite() && (0.0..=max).contains(&command.opening_m)) {
             return Err(SimError::Gripper {
                 what: "opening_m",

@@ -67,13 +67,10 @@ mod segmenter;
 mod trajectory;
 mod world;
 
-pub use arm::{GRIPPER_MAX_OPENING_M, TCP_IN_LINK6_M, piper_forward_kinematics};
+pub use arm::{TCP_IN_LINK6_M, piper_forward_kinematics};
 pub use camera::Instance;
 pub use demo::{CONTROL_RATE_HZ, replay_demonstration};
-pub use devices::{
-    MIT_KD_MAX, MIT_KP_MAX, MIT_P_MAX_RAD, MIT_T_MAX_NM, MIT_V_MAX_RAD_S, SimArm, SimBase,
-    SimCamera,
-};
+pub use devices::{SimArm, SimBase, SimCamera};
 pub use error::SimError;
 pub use objects::TaskStatus;
 pub use scenario::{

@@ -1330,14 +1330,14 @@ fn check_q(field: &str, q: &[f64; PIPER_ARM_JOINTS]) -> Result<(), SimError> {
 }
 
 fn gripper(field: &str, g: f64) -> Result<(), SimError> {
-    if (0.0..=super::arm::GRIPPER_MAX_OPENING_M).contains(&g) {
+    if (0.0..=tonav_core::PIPER_GRIPPER_MAX_OPENING_M).contains(&g) {
         Ok(())
     } else {
         Err(SimError::invalid(
             field,
             format!(
                 "must be in [0, {}] m, got {g}",
-                super::arm::GRIPPER_MAX_OPENING_M
+                tonav_core::PIPER_GRIPPER_MAX_OPENING_M
             ),
         ))
     }

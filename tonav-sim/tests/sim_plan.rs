@@ -15,10 +15,6 @@ fn yaw_of(p: &tonav_core::Pose3) -> f64 {
     p.rotation.euler_angles().2
 }
 
-fn wrap(a: f64) -> f64 {
-    (a + core::f64::consts::PI).rem_euclid(core::f64::consts::TAU) - core::f64::consts::PI
-}
-
 /// Executes `Forward` and `Turn` steps open-loop on odometry (a crude stand-in for the
 /// sub-goal executor); stops at `Approach`.
 fn drive_plan(sim: &Sim, plan: &[NavStep]) {
@@ -40,7 +36,7 @@ fn drive_plan(sim: &Sim, plan: &[NavStep]) {
             },
             NavStep::Turn { radians } => loop {
                 let now = base.read_odometry().unwrap().world_from_base;
-                let turned = wrap(yaw_of(&now) - yaw_of(&start));
+                let turned = tonav_core::wrap_angle(yaw_of(&now) - yaw_of(&start));
                 let left = radians - turned;
                 if left.abs() < 0.01 {
                     break;

@@ -1,6 +1,6 @@
 //! Encoding of host-to-arm command frames, byte for byte as `piper_sdk` 0.6.2 sends them.
 
-use tonav_core::MitCommand;
+use tonav_core::{MitCommand, MitRanges};
 
 use crate::can::CanFrame;
 
@@ -161,22 +161,23 @@ pub enum MitCodec {
     V188,
 }
 
-/// Wire range of the MIT position, rad.
-pub const MIT_POS_RANGE: (f64, f64) = (-12.5, 12.5);
-/// Wire range of the MIT velocity, rad/s.
-pub const MIT_VEL_RANGE: (f64, f64) = (-45.0, 45.0);
-/// Wire range of the MIT position gain.
-pub const MIT_KP_RANGE: (f64, f64) = (0.0, 500.0);
-/// Wire range of the MIT velocity gain.
-pub const MIT_KD_RANGE: (f64, f64) = (-5.0, 5.0);
+/// Wire range of the MIT position, rad ([`MitRanges::PIPER`]).
+pub const MIT_POS_RANGE: (f64, f64) = MitRanges::PIPER.position_rad;
+/// Wire range of the MIT velocity, rad/s ([`MitRanges::PIPER`]).
+pub const MIT_VEL_RANGE: (f64, f64) = MitRanges::PIPER.velocity_rad_s;
+/// Wire range of the MIT position gain ([`MitRanges::PIPER`]).
+pub const MIT_KP_RANGE: (f64, f64) = (0.0, MitRanges::PIPER.kp_max);
+/// Wire range of the MIT velocity gain: symmetric about zero as the SDK encodes it
+/// (only `0..=kd_max` of [`MitRanges::PIPER`] is ever sent).
+pub const MIT_KD_RANGE: (f64, f64) = (-MitRanges::PIPER.kd_max, MitRanges::PIPER.kd_max);
 
 impl MitCodec {
     /// The wire range of the feed-forward torque, N·m (after any pre-scaling).
     #[must_use]
     pub const fn torque_range(self) -> (f64, f64) {
         match self {
-            Self::Legacy => (-8.0, 8.0),
-            Self::V188 => (-16.0, 16.0),
+            Self::Legacy => MitRanges::PIPER.torque_nm,
+            Self::V188 => MitRanges::PIPER_V188.torque_nm,
         }
     }
 

@@ -107,7 +107,7 @@ impl Default for PiperConfig {
             position_speed_percent: 50,
             mode_refresh_every: 10,
             require_enabled: true,
-            gripper_max_opening_m: 0.07,
+            gripper_max_opening_m: tonav_core::PIPER_GRIPPER_MAX_OPENING_M,
             firmware_timeout: TimeDelta::from_millis(1000),
         }
     }

@@ -1,0 +1,346 @@
+//! The mission's perception front end: the depth of recent frames kept until the
+//! segmenter answers for them, the depth-cloud obstacles for the safety filter, and a
+//! late mask turned into the estimator's observation of the target.
+//!
+//! It owns no device and no estimator: the mission loop hands it each frame and each
+//! answer, fuses what it returns and counts the outcomes.
+
+use std::collections::VecDeque;
+
+use tonav_control::{Footprint, Obstacle, nearest_points_as_obstacles};
+use tonav_core::nalgebra::{Point2, Point3};
+use tonav_core::{
+    CameraIntrinsics, DepthImage, DepthRange, Mask, MaskObservation, Pose3, Timestamp,
+};
+use tonav_filter::PointObservation;
+use tonav_hw::RgbdFrame;
+
+use super::{MissionError, PerceptionSettings};
+
+/// The latest camera frames' depth, kept until the segmenter answers for them.
+pub(crate) const DEPTH_FRAMES: usize = 24;
+
+/// What a camera frame was.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum FrameOutcome {
+    /// The camera returned the frame it returned before (no new exposure).
+    Repeated,
+    /// A new frame: its depth is kept and the obstacle cloud is updated; `submit` says
+    /// whether to send it to the segmenter (every `segment_every_frames`-th frame).
+    New {
+        /// Send it to the segmenter.
+        submit: bool,
+    },
+}
+
+/// Why a segmenter answer gave no observation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Unusable {
+    /// The segmenter did not find the target.
+    NoMask,
+    /// The answer is for a frame no longer (or never) kept.
+    FrameGone,
+    /// The mask has no valid depth, or gives no finite observation.
+    NoDepth,
+}
+
+/// The target seen in one late mask.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct TargetSighting {
+    /// The observation for the estimator, stamped with the frame's capture time.
+    pub(crate) observation: PointObservation<f64>,
+    /// The mask's point in the camera frame, m.
+    pub(crate) point_camera_m: [f64; 3],
+}
+
+/// See the module docs.
+pub(crate) struct PerceptionFrontEnd {
+    settings: PerceptionSettings,
+    range: DepthRange,
+    intrinsics: CameraIntrinsics,
+    base_from_camera: Pose3,
+    footprint: Footprint,
+    influence_m: f64,
+    last_frame: Option<Timestamp>,
+    frames_seen: u64,
+    depth_ring: VecDeque<(Timestamp, Vec<f32>)>,
+    scratch: Vec<f32>,
+    obstacles: Vec<Obstacle>,
+    clearance_m: f64,
+}
+
+impl PerceptionFrontEnd {
+    /// A front end for a camera with `intrinsics` mounted at `base_from_camera`;
+    /// obstacles within `influence_m` of `footprint` are kept for the safety filter.
+    ///
+    /// # Errors
+    /// [`MissionError::Config`] for a bad depth range.
+    pub(crate) fn new(
+        settings: &PerceptionSettings,
+        intrinsics: CameraIntrinsics,
+        base_from_camera: Pose3,
+        footprint: Footprint,
+        influence_m: f64,
+    ) -> Result<Self, MissionError> {
+        let range = DepthRange::new(settings.min_depth_m, settings.max_depth_m)
+            .map_err(|e| MissionError::config("perception.min_depth_m", e.to_string()))?;
+        let (w, h) = intrinsics.size();
+        Ok(Self {
+            settings: settings.clone(),
+            range,
+            intrinsics,
+            base_from_camera,
+            footprint,
+            influence_m,
+            last_frame: None,
+            frames_seen: 0,
+            depth_ring: VecDeque::with_capacity(DEPTH_FRAMES),
+            scratch: vec![0.0; (w as usize) * (h as usize)],
+            obstacles: Vec::new(),
+            clearance_m: f64::INFINITY,
+        })
+    }
+
+    /// The obstacles near the footprint from the newest frame's depth cloud (base frame).
+    pub(crate) fn obstacles(&self) -> &[Obstacle] {
+        &self.obstacles
+    }
+
+    /// Smallest clearance from the footprint to the newest depth cloud, m (infinite:
+    /// no point in range).
+    pub(crate) fn clearance_m(&self) -> f64 {
+        self.clearance_m
+    }
+
+    /// Takes a camera frame: a new one has its depth kept (the oldest of
+    /// [`DEPTH_FRAMES`] dropped) and the obstacle cloud rebuilt from it.
+    pub(crate) fn on_frame(&mut self, frame: &RgbdFrame<'_>) -> FrameOutcome {
+        if self.last_frame == Some(frame.stamp) {
+            return FrameOutcome::Repeated;
+        }
+        self.last_frame = Some(frame.stamp);
+        self.frames_seen += 1;
+        let (w, h) = frame.intrinsics.size();
+        let n = (w as usize) * (h as usize);
+        let mut depth = if self.depth_ring.len() >= DEPTH_FRAMES {
+            self.depth_ring
+                .pop_front()
+                .map(|(_, b)| b)
+                .unwrap_or_default()
+        } else {
+            Vec::with_capacity(n)
+        };
+        depth.clear();
+        depth.extend((0..n).map(|i| frame.depth.depth_m(i).map_or(f32::NAN, |d| d as f32)));
+        let points = self.obstacle_points(&frame.intrinsics, &depth);
+        let radius = self.settings.obstacle_radius_m;
+        self.clearance_m = points
+            .iter()
+            .map(|q| self.footprint.distance_to_point(q) - radius)
+            .fold(f64::INFINITY, f64::min);
+        self.obstacles = nearest_points_as_obstacles(
+            &points,
+            &self.footprint,
+            self.influence_m,
+            radius,
+            self.settings.obstacle_max_points,
+        )
+        .unwrap_or_default();
+        self.depth_ring.push_back((frame.stamp, depth));
+        let every = u64::from(self.settings.segment_every_frames.max(1));
+        FrameOutcome::New {
+            submit: self.frames_seen.is_multiple_of(every),
+        }
+    }
+
+    /// The depth pixels (every `obstacle_stride_px`-th) in range and between the
+    /// obstacle heights, in the base frame.
+    fn obstacle_points(&self, intrinsics: &CameraIntrinsics, depth: &[f32]) -> Vec<Point3<f64>> {
+        let p = &self.settings;
+        let (w, h) = intrinsics.size();
+        let stride = p.obstacle_stride_px.max(1) as usize;
+        let mut points = Vec::new();
+        for v in (0..h as usize).step_by(stride) {
+            for u in (0..w as usize).step_by(stride) {
+                let d = f64::from(depth[v * w as usize + u]);
+                if !self.range.contains(d) {
+                    continue;
+                }
+                let Some(pc) = intrinsics.back_project(&Point2::new(u as f64, v as f64), d) else {
+                    continue;
+                };
+                let pb = self.base_from_camera * pc;
+                if pb.z >= p.obstacle_min_height_m && pb.z <= p.obstacle_max_height_m {
+                    points.push(pb);
+                }
+            }
+        }
+        points
+    }
+
+    /// The target observation from a mask of the frame captured at `captured_at`, with
+    /// that frame's kept depth and the configured pixel and depth noise.
+    pub(crate) fn sighting(
+        &mut self,
+        captured_at: Timestamp,
+        mask: Option<&Mask<'_>>,
+    ) -> Result<TargetSighting, Unusable> {
+        let mask = mask.ok_or(Unusable::NoMask)?;
+        let (_, depth) = self
+            .depth_ring
+            .iter()
+            .find(|(t, _)| *t == captured_at)
+            .ok_or(Unusable::FrameGone)?;
+        let (w, h) = self.intrinsics.size();
+        let depth = DepthImage::from_metres(w, h, depth).map_err(|_| Unusable::NoDepth)?;
+        let obs = MaskObservation::from_mask(
+            mask,
+            &depth,
+            &self.intrinsics,
+            &self.range,
+            &mut self.scratch,
+        )
+        .map_err(|_| Unusable::NoDepth)?;
+        let p = &self.settings;
+        let depth_std = p.depth_std_m + p.depth_std_per_m * obs.depth_m;
+        let observation = PointObservation::from_mask(
+            captured_at,
+            &obs,
+            &self.intrinsics,
+            p.pixel_std_px,
+            depth_std,
+        )
+        .map_err(|_| Unusable::NoDepth)?;
+        let c = obs.point_camera;
+        Ok(TargetSighting {
+            observation,
+            point_camera_m: [c.x, c.y, c.z],
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use tonav_core::nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+    use tonav_core::{DepthImage, RgbImage};
+
+    use super::*;
+
+    const W: u32 = 32;
+    const H: u32 = 24;
+
+    fn intrinsics() -> CameraIntrinsics {
+        CameraIntrinsics::new(30.0, 30.0, 16.0, 12.0, W, H).unwrap()
+    }
+
+    /// A camera looking along the base's x axis (optical z = base x) from 0.4 m height.
+    fn base_from_camera() -> Pose3 {
+        let r = UnitQuaternion::from_basis_unchecked(&[-Vector3::y(), -Vector3::z(), Vector3::x()]);
+        Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.4), r)
+    }
+
+    fn front_end(segment_every_frames: u32) -> PerceptionFrontEnd {
+        let settings = PerceptionSettings {
+            segment_every_frames,
+            ..PerceptionSettings::default()
+        };
+        let footprint = Footprint::cuboid(
+            &Isometry3::translation(0.0, 0.0, 0.2),
+            Vector3::new(0.35, 0.2, 0.2),
+        )
+        .unwrap();
+        PerceptionFrontEnd::new(&settings, intrinsics(), base_from_camera(), footprint, 1.0)
+            .unwrap()
+    }
+
+    fn frame<'a>(stamp_ms: u64, depth: &'a [f32], color: &'a [u8]) -> RgbdFrame<'a> {
+        RgbdFrame {
+            stamp: Timestamp::from_millis(stamp_ms).unwrap(),
+            intrinsics: intrinsics(),
+            color: RgbImage::new(W, H, color).unwrap(),
+            depth: DepthImage::from_metres(W, H, depth).unwrap(),
+        }
+    }
+
+    #[test]
+    fn a_wall_ahead_is_an_obstacle_at_its_distance() {
+        let mut fe = front_end(1);
+        let color = vec![0u8; (W * H * 3) as usize];
+        let far = vec![f32::NAN; (W * H) as usize];
+        assert_eq!(
+            fe.on_frame(&frame(0, &far, &color)),
+            FrameOutcome::New { submit: true }
+        );
+        assert!(fe.obstacles().is_empty() && fe.clearance_m().is_infinite());
+        // A wall 1.0 m ahead of the camera: 1.0 - 0.35 m (half length) from the footprint.
+        let wall = vec![1.0f32; (W * H) as usize];
+        fe.on_frame(&frame(33, &wall, &color));
+        let expected = 1.0 - 0.35 - PerceptionSettings::default().obstacle_radius_m;
+        assert!(
+            (fe.clearance_m() - expected).abs() < 1e-6,
+            "{}",
+            fe.clearance_m()
+        );
+        assert!(!fe.obstacles().is_empty());
+        // The same exposure again is not a new frame.
+        assert_eq!(
+            fe.on_frame(&frame(33, &wall, &color)),
+            FrameOutcome::Repeated
+        );
+    }
+
+    #[test]
+    fn every_nth_frame_is_submitted() {
+        let mut fe = front_end(3);
+        let color = vec![0u8; (W * H * 3) as usize];
+        let depth = vec![2.0f32; (W * H) as usize];
+        let submitted: Vec<bool> = (0..6)
+            .map(|i| match fe.on_frame(&frame(i * 33, &depth, &color)) {
+                FrameOutcome::New { submit } => submit,
+                FrameOutcome::Repeated => panic!("frame {i} repeated"),
+            })
+            .collect();
+        assert_eq!(submitted, [false, false, true, false, false, true]);
+    }
+
+    #[test]
+    fn a_late_mask_uses_its_own_frames_depth_until_the_frame_is_dropped() {
+        let mut fe = front_end(1);
+        let color = vec![0u8; (W * H * 3) as usize];
+        for i in 0..3 {
+            let depth = vec![1.0 + i as f32; (W * H) as usize];
+            fe.on_frame(&frame(i * 33, &depth, &color));
+        }
+        let mut bits = vec![0u8; (W * H) as usize];
+        for v in 10..14 {
+            for u in 14..18 {
+                bits[(v * W + u) as usize] = 1;
+            }
+        }
+        let mask = Mask::new(W, H, &bits).unwrap();
+        // The answer for the frame at 33 ms sees that frame's depth (2 m), not the newest.
+        let at = Timestamp::from_millis(33).unwrap();
+        let s = fe.sighting(at, Some(&mask)).unwrap();
+        assert!(
+            (s.point_camera_m[2] - 2.0).abs() < 1e-6,
+            "{:?}",
+            s.point_camera_m
+        );
+        assert_eq!(s.observation.capture, at);
+        assert_eq!(fe.sighting(at, None).unwrap_err(), Unusable::NoMask);
+        // After DEPTH_FRAMES newer frames, the frame's depth is gone.
+        let depth = vec![1.0f32; (W * H) as usize];
+        for i in 3..(3 + DEPTH_FRAMES as u64) {
+            fe.on_frame(&frame(i * 33, &depth, &color));
+        }
+        assert_eq!(
+            fe.sighting(at, Some(&mask)).unwrap_err(),
+            Unusable::FrameGone
+        );
+        // A mask on a frame without valid depth gives nothing.
+        let none = vec![f32::NAN; (W * H) as usize];
+        fe.on_frame(&frame(10_000, &none, &color));
+        let at = Timestamp::from_millis(10_000).unwrap();
+        assert_eq!(fe.sighting(at, Some(&mask)).unwrap_err(), Unusable::NoDepth);
+    }
+}
