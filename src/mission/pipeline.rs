@@ -1,6 +1,5 @@
 //! The mission's control loop: sub-goals, approach, manipulation.
 
-use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use tonav_control::{
@@ -9,18 +8,19 @@ use tonav_control::{
 };
 use tonav_core::nalgebra::{Isometry3, Vector3};
 use tonav_core::{
-    BaseTwist, CameraIntrinsics, CameraMotion, JointLimits, JointVector, NavStep, PIPER_ARM_JOINTS,
-    Pose3, TimeDelta, Timestamp,
+    BaseTwist, CameraIntrinsics, CameraMotion, JointLimits, JointState, JointVector, NavStep,
+    PIPER_ARM_JOINTS, Pose3, TimeDelta, Timestamp,
 };
 use tonav_filter::{EgoMotionKf, GateOutcome};
 use tonav_hw::{Arm, MobileBase, RgbdCamera, Segmenter};
 use tonav_policy::executor::{ChunkExecutor, ChunkVelocities};
 
 use super::devices::{CHUNK_LEN, ChunkSource, Monitor, Pacer, Robot, TickRecord};
+use super::manipulation_meter::ManipulationMeter;
 use super::perception::{FrameOutcome, PerceptionFrontEnd, TargetSighting};
 use super::report::{
-    ManipulationMetrics, MissionReport, PerceptionMetrics, PlannerKind, PoseError, SafeStopReason,
-    SafeStopRecord, Stage, StageRecord,
+    ManipulationMetrics, ManipulationSourceKind, MissionReport, PerceptionMetrics, PlannerKind,
+    PoseError, SafeStopReason, SafeStopRecord, Stage, StageRecord,
 };
 use super::{FILTER_HISTORY_TICKS, MissionConfig, MissionError};
 
@@ -460,41 +460,19 @@ where
         source: &mut dyn ChunkSource,
     ) -> Result<Result<ManipulationMetrics, Stop>, MissionError> {
         let m = &self.config.manipulation;
-        let arm = &mut self.robot.arm;
-        arm.enable().map_err(|e| MissionError::device("arm", &e))?;
-        if !arm
-            .is_enabled()
-            .map_err(|e| MissionError::device("arm", &e))?
-        {
-            return Err(MissionError::Refused(
-                "the arm does not report enabled".into(),
-            ));
-        }
-        let limits = JointLimits::piper();
-        let state = arm
-            .read_state()
-            .map_err(|e| MissionError::device("arm", &e))?;
-        let mut executor = ChunkExecutor::<PIPER_ARM_JOINTS, CHUNK_LEN>::new(
-            m.executor()?,
-            limits,
-            state.position_rad,
-        )
-        .map_err(|e| MissionError::config("manipulation", e.to_string()))?;
-        let impedance = ImpedanceController::new(m.gains()?, limits, MitRanges::PIPER)
-            .map_err(|e| MissionError::config("manipulation", e.to_string()))?;
+        let (mut state, mut executor, impedance) = self.start_arm()?;
         let t0 = self.now;
         let end_s = source.duration_s() + m.settle_s;
         let chunk_step = tonav_core::DEFAULT_CHUNK_STEP;
         let mut next_chunk = t0;
         let mut metrics = ManipulationMetrics::default();
-        let (mut sq_err, mut n_err) = (0.0, 0usize);
-        let mut samples_30: Vec<JointVector<6>> = Vec::new();
-        let mut next_sample = t0;
-        let mut qd_refs: VecDeque<JointVector<6>> = VecDeque::with_capacity(3);
-        let (mut jerk_ref_sq, mut jerk_ref_n) = (0.0, 0usize);
-        let mut state = state;
-        let mut in_contact = false;
-        let mut contact_change_since: Option<Timestamp> = None;
+        let mut meter = ManipulationMeter::<PIPER_ARM_JOINTS>::new(
+            t0,
+            self.period,
+            chunk_step,
+            m.contact_torque_nm,
+            m.contact_debounce_s,
+        );
         let mut succeeded = false;
         self.say(&format!(
             "{} for {:.1} s + {:.1} s settle, kp {} kd {} ({})",
@@ -509,11 +487,7 @@ where
                 "position only"
             }
         ));
-        let dt_s = self.period.as_secs_f64();
-        loop {
-            if secs_since(self.now, t0) > end_s {
-                break;
-            }
+        while secs_since(self.now, t0) <= end_s {
             if self.interrupted() {
                 let hold = ImpedanceReference::hold(state.position_rad);
                 if let Ok(cmd) = impedance.mit_commands(&hold) {
@@ -522,47 +496,10 @@ where
                 return Ok(Err(self.terminal_stop(SafeStopReason::Interrupted)?));
             }
             if self.now >= next_chunk {
-                let t_s = secs_since(self.now, t0);
-                let chunk = if source.needs_frames() {
-                    let frame = self
-                        .robot
-                        .camera
-                        .capture()
-                        .map_err(|e| MissionError::device("camera", &e))?;
-                    source.next_chunk(self.now, t_s, &state, Some(&frame))?
-                } else {
-                    source.next_chunk(self.now, t_s, &state, None)?
-                };
-                if let Some(chunk) = chunk {
-                    metrics.chunks_submitted += 1;
-                    if let Err(rejection) =
-                        executor.submit(&chunk, ChunkVelocities::Predicted, self.now)
-                        && metrics.record_rejection(self.t_s(), &rejection)
-                    {
-                        self.say(&format!(
-                            "chunk rejected ({}): {rejection}; later rejections are counted in the report",
-                            rejection.reason()
-                        ));
-                    }
-                }
+                self.submit_chunk(source, &mut executor, &state, t0, &mut metrics)?;
                 next_chunk = next_chunk.saturating_add(chunk_step);
             }
-            let r = executor.reference(self.now);
-            let reference = ImpedanceReference {
-                q_ref_rad: r.position_rad,
-                qd_ref_rad_s: r.velocity_rad_s,
-                tau_ff_nm: JointVector::zeros(),
-            };
-            let cmd = impedance
-                .mit_commands(&reference)
-                .map_err(|e| MissionError::config("manipulation reference", e.to_string()))?;
-            if !cmd.reference_clamped.is_empty() {
-                metrics.clamped_ticks += 1;
-            }
-            self.robot
-                .arm
-                .send_mit(&cmd.commands)
-                .map_err(|e| MissionError::device("arm", &e))?;
+            let reference = self.command_arm(&executor, &impedance, &mut metrics)?;
             self.next_tick()?;
             self.send_twist(&BaseTwist::ZERO)?;
             state = self
@@ -570,51 +507,22 @@ where
                 .arm
                 .read_state()
                 .map_err(|e| MissionError::device("arm", &e))?;
-            // Tracking error against the reference that was commanded.
-            let err = r.position_rad - state.position_rad;
-            sq_err += err.norm_squared();
-            n_err += PIPER_ARM_JOINTS;
-            metrics.tracking_max_rad = metrics.tracking_max_rad.max(err.amax());
-            // Reference jerk at the control rate: second difference of qd_ref.
-            qd_refs.push_back(r.velocity_rad_s);
-            if qd_refs.len() > 3 {
-                qd_refs.pop_front();
-            }
-            if let (Some(a), Some(b), Some(c)) = (qd_refs.front(), qd_refs.get(1), qd_refs.get(2))
-                && qd_refs.len() == 3
-            {
-                let j = (c - b * 2.0 + a) / (dt_s * dt_s);
-                jerk_ref_sq += j.norm_squared();
-                jerk_ref_n += PIPER_ARM_JOINTS;
-            }
-            if self.now >= next_sample {
-                samples_30.push(state.position_rad);
-                next_sample = next_sample.saturating_add(chunk_step);
-            }
-            // Contact: the impedance torque's norm above the threshold, debounced.
             let torque = impedance
                 .torque(&reference, &state)
                 .map_or(0.0, |o| o.torque_nm.norm());
-            let want_contact = torque > m.contact_torque_nm;
-            if want_contact != in_contact {
-                let since = *contact_change_since.get_or_insert(self.now);
-                if secs_since(self.now, since) >= m.contact_debounce_s {
-                    in_contact = want_contact;
-                    contact_change_since = None;
-                    if in_contact {
-                        metrics.contacts += 1;
-                    } else if !succeeded {
-                        metrics.contact_losses += 1;
-                    }
-                }
-            } else {
-                contact_change_since = None;
-            }
+            meter.tick(
+                self.now,
+                &reference.q_ref_rad,
+                &reference.qd_ref_rad_s,
+                &state.position_rad,
+                torque,
+                succeeded,
+            );
             if !succeeded && self.monitor.task_success() == Some(true) {
                 succeeded = true;
                 self.say("task success reported");
             }
-            self.record(None, None, Some((state.position_rad, r.position_rad)));
+            self.record(None, None, Some((state.position_rad, reference.q_ref_rad)));
         }
         // Hold where the arm is.
         let hold = ImpedanceReference::hold(executor.reference(self.now).position_rad);
@@ -624,29 +532,103 @@ where
                 .send_mit(&cmd.commands)
                 .map_err(|e| MissionError::device("arm", &e))?;
         }
-        metrics.tracking_rms_rad = if n_err > 0 {
-            (sq_err / n_err as f64).sqrt()
-        } else {
-            0.0
-        };
-        metrics.rms_jerk_reference_rad_s3 = if jerk_ref_n > 0 {
-            (jerk_ref_sq / jerk_ref_n as f64).sqrt()
-        } else {
-            0.0
-        };
-        let h = chunk_step.as_secs_f64();
-        let (mut jsq, mut jn) = (0.0, 0usize);
-        for w in samples_30.windows(4) {
-            let j = (w[3] - w[2] * 3.0 + w[1] * 3.0 - w[0]) / (h * h * h);
-            jsq += j.norm_squared();
-            jn += PIPER_ARM_JOINTS;
-        }
-        metrics.rms_jerk_rad_s3 = if jn > 0 {
-            (jsq / jn as f64).sqrt()
-        } else {
-            0.0
-        };
+        meter.finish(&mut metrics);
         Ok(Ok(metrics))
+    }
+
+    /// Sends the executor's reference for now through the impedance law to the arm
+    /// (counting the ticks where the law clamped it) and returns it.
+    fn command_arm(
+        &mut self,
+        executor: &ChunkExecutor<PIPER_ARM_JOINTS, CHUNK_LEN>,
+        impedance: &ImpedanceController<PIPER_ARM_JOINTS>,
+        metrics: &mut ManipulationMetrics,
+    ) -> Result<ImpedanceReference<PIPER_ARM_JOINTS>, MissionError> {
+        let r = executor.reference(self.now);
+        let reference = ImpedanceReference {
+            q_ref_rad: r.position_rad,
+            qd_ref_rad_s: r.velocity_rad_s,
+            tau_ff_nm: JointVector::zeros(),
+        };
+        let cmd = impedance
+            .mit_commands(&reference)
+            .map_err(|e| MissionError::config("manipulation reference", e.to_string()))?;
+        if !cmd.reference_clamped.is_empty() {
+            metrics.clamped_ticks += 1;
+        }
+        self.robot
+            .arm
+            .send_mit(&cmd.commands)
+            .map_err(|e| MissionError::device("arm", &e))?;
+        Ok(reference)
+    }
+
+    /// Enables the arm and builds the executor (from its state now) and the impedance law.
+    #[allow(clippy::type_complexity)]
+    fn start_arm(
+        &mut self,
+    ) -> Result<
+        (
+            JointState<PIPER_ARM_JOINTS>,
+            ChunkExecutor<PIPER_ARM_JOINTS, CHUNK_LEN>,
+            ImpedanceController<PIPER_ARM_JOINTS>,
+        ),
+        MissionError,
+    > {
+        let m = &self.config.manipulation;
+        let arm = &mut self.robot.arm;
+        arm.enable().map_err(|e| MissionError::device("arm", &e))?;
+        if !arm
+            .is_enabled()
+            .map_err(|e| MissionError::device("arm", &e))?
+        {
+            return Err(MissionError::Refused(
+                "the arm does not report enabled".into(),
+            ));
+        }
+        let limits = JointLimits::piper();
+        let state = arm
+            .read_state()
+            .map_err(|e| MissionError::device("arm", &e))?;
+        let executor = ChunkExecutor::new(m.executor()?, limits, state.position_rad)
+            .map_err(|e| MissionError::config("manipulation", e.to_string()))?;
+        let impedance = ImpedanceController::new(m.gains()?, limits, MitRanges::PIPER)
+            .map_err(|e| MissionError::config("manipulation", e.to_string()))?;
+        Ok((state, executor, impedance))
+    }
+
+    /// Asks the source for the next chunk (with a camera frame if it needs one) and
+    /// submits it; the first rejection of each reason is said, every one counted.
+    fn submit_chunk(
+        &mut self,
+        source: &mut dyn ChunkSource,
+        executor: &mut ChunkExecutor<PIPER_ARM_JOINTS, CHUNK_LEN>,
+        state: &JointState<PIPER_ARM_JOINTS>,
+        t0: Timestamp,
+        metrics: &mut ManipulationMetrics,
+    ) -> Result<(), MissionError> {
+        let t_s = secs_since(self.now, t0);
+        let chunk = if source.needs_frames() {
+            let frame = self
+                .robot
+                .camera
+                .capture()
+                .map_err(|e| MissionError::device("camera", &e))?;
+            source.next_chunk(self.now, t_s, state, Some(&frame))?
+        } else {
+            source.next_chunk(self.now, t_s, state, None)?
+        };
+        let Some(chunk) = chunk else { return Ok(()) };
+        metrics.chunks_submitted += 1;
+        if let Err(rejection) = executor.submit(&chunk, ChunkVelocities::Predicted, self.now)
+            && metrics.record_rejection(self.t_s(), &rejection)
+        {
+            self.say(&format!(
+                "chunk rejected ({}): {rejection}; later rejections are counted in the report",
+                rejection.reason()
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -697,187 +679,242 @@ where
     config.validate()?;
     // The task's stand-off too, before anything moves (not at the approach).
     config.approach.to_config(task.stand_off_m)?;
-    let intrinsics = robot.camera.intrinsics();
-    let start = pacer.now();
-    let filter = EgoMotionKf::new(config.filter.to_config()?, start)
-        .map_err(|e| MissionError::config("filter", e.to_string()))?;
-    let s = &config.safety;
-    let [hx, hy, hz] = s.footprint_half_extents_m;
-    let footprint = Footprint::cuboid(
-        &Isometry3::translation(0.0, 0.0, s.footprint_center_height_m),
-        Vector3::new(hx, hy, hz),
-    )
-    .map_err(|e| MissionError::config("safety.footprint_half_extents_m", e.to_string()))?;
-    let safety = if s.enabled {
-        Some(
-            SafetyFilter::new(s.to_config()?, footprint)
-                .map_err(|e| MissionError::config("safety", e.to_string()))?,
-        )
-    } else {
-        None
-    };
-    let odom = robot
-        .base
-        .read_odometry()
-        .map_err(|e| MissionError::device("base", &e))?
-        .world_from_base;
-    let front_end = PerceptionFrontEnd::new(
-        &config.perception,
-        intrinsics,
-        robot.base_from_camera,
-        footprint,
-        config.safety.influence_m,
-    )?;
-    let mut runner = Runner {
-        config,
-        robot,
-        pacer,
-        monitor,
-        progress,
-        interrupt,
-        query: task.query.clone(),
-        intrinsics,
-        period: config.control_period(),
-        start,
-        now: start,
-        stage: Stage::Plan,
-        filter,
-        odom,
-        front_end,
-        safety,
-        last_twist: BaseTwist::ZERO,
-        blocked: Blocked {
-            since: None,
-            latched: false,
-        },
-        consecutive_gated: 0,
-        perception: PerceptionMetrics::default(),
-        delay_sum_s: 0.0,
-        safe_stops: Vec::new(),
-        open_stop: None,
-        fused_this_tick: None,
-    };
+    let mut runner = Runner::new(config, robot, pacer, monitor, progress, interrupt, task)?;
     let plan_text: Vec<String> = task.plan.iter().map(step_text).collect();
-    let mut stages = Vec::new();
     runner.say(&format!(
         "{} ({} steps): {}",
         task.planner,
         task.plan.len(),
         plan_text.join(", ")
     ));
-    stages.push(StageRecord {
+    let mut stages = vec![StageRecord {
         stage: Stage::Plan,
         start_s: 0.0,
         end_s: 0.0,
         success: !task.plan.is_empty(),
         detail: format!("{}: {}", task.planner, plan_text.join(", ")),
-    });
-    let mut navigation_success = false;
-    let mut time_to_ready_s = None;
-    let mut ready_errors = None;
-    let mut manipulation = None;
-    let mut manipulation_done = false;
+    }];
+    let outcome = runner.run_stages(task, source, &mut stages)?;
+    Ok(runner.report(task, source.kind(), plan_text, stages, outcome))
+}
 
-    runner.stage = Stage::Subgoals;
-    let t = runner.t_s();
-    let sub = runner.subgoals(&task.plan)?;
-    stages.push(StageRecord {
-        stage: Stage::Subgoals,
-        start_s: t,
-        end_s: runner.t_s(),
-        success: sub.is_ok(),
-        detail: match sub {
-            Ok(()) => "all steps done".to_owned(),
-            Err(s) => format!("stopped: {}", s.reason),
-        },
-    });
-    if sub.is_ok() {
-        runner.stage = Stage::Approach;
-        let t = runner.t_s();
-        let app = runner.approach(task.stand_off_m)?;
+/// What the navigation and manipulation stages achieved.
+#[derive(Default)]
+struct StagesOutcome {
+    /// When the approach reached `Ready`, s, and its errors there `(e_u, e_d)`.
+    ready: Option<(f64, (f64, f64))>,
+    /// The manipulation's metrics, if it ran to its end.
+    manipulation: Option<ManipulationMetrics>,
+}
+
+impl<'a, A, B, C, S, P, M> Runner<'a, A, B, C, S, P, M>
+where
+    A: Arm<PIPER_ARM_JOINTS>,
+    B: MobileBase,
+    C: RgbdCamera,
+    S: Segmenter,
+    P: Pacer,
+    M: Monitor,
+{
+    /// The runner at the pacer's now, the estimator, safety filter and perception front
+    /// end built from `config`.
+    fn new(
+        config: &'a MissionConfig,
+        robot: &'a mut Robot<A, B, C, S>,
+        pacer: &'a mut P,
+        monitor: &'a mut M,
+        progress: &'a mut dyn FnMut(Stage, &str),
+        interrupt: &'a AtomicBool,
+        task: &MissionTask,
+    ) -> Result<Self, MissionError> {
+        let intrinsics = robot.camera.intrinsics();
+        let start = pacer.now();
+        let filter = EgoMotionKf::new(config.filter.to_config()?, start)
+            .map_err(|e| MissionError::config("filter", e.to_string()))?;
+        let s = &config.safety;
+        let [hx, hy, hz] = s.footprint_half_extents_m;
+        let footprint = Footprint::cuboid(
+            &Isometry3::translation(0.0, 0.0, s.footprint_center_height_m),
+            Vector3::new(hx, hy, hz),
+        )
+        .map_err(|e| MissionError::config("safety.footprint_half_extents_m", e.to_string()))?;
+        let safety = if s.enabled {
+            Some(
+                SafetyFilter::new(s.to_config()?, footprint)
+                    .map_err(|e| MissionError::config("safety", e.to_string()))?,
+            )
+        } else {
+            None
+        };
+        let odom = robot
+            .base
+            .read_odometry()
+            .map_err(|e| MissionError::device("base", &e))?
+            .world_from_base;
+        let front_end = PerceptionFrontEnd::new(
+            &config.perception,
+            intrinsics,
+            robot.base_from_camera,
+            footprint,
+            s.influence_m,
+        )?;
+        Ok(Self {
+            config,
+            robot,
+            pacer,
+            monitor,
+            progress,
+            interrupt,
+            query: task.query.clone(),
+            intrinsics,
+            period: config.control_period(),
+            start,
+            now: start,
+            stage: Stage::Plan,
+            filter,
+            odom,
+            front_end,
+            safety,
+            last_twist: BaseTwist::ZERO,
+            blocked: Blocked {
+                since: None,
+                latched: false,
+            },
+            consecutive_gated: 0,
+            perception: PerceptionMetrics::default(),
+            delay_sum_s: 0.0,
+            safe_stops: Vec::new(),
+            open_stop: None,
+            fused_this_tick: None,
+        })
+    }
+
+    /// Runs one stage and records it: its span, its success and `detail` of its result.
+    fn stage<T>(
+        &mut self,
+        stage: Stage,
+        stages: &mut Vec<StageRecord>,
+        run: impl FnOnce(&mut Self) -> Result<Result<T, Stop>, MissionError>,
+        detail: impl FnOnce(&T) -> String,
+    ) -> Result<Result<T, Stop>, MissionError> {
+        self.stage = stage;
+        let start_s = self.t_s();
+        let result = run(self)?;
         stages.push(StageRecord {
-            stage: Stage::Approach,
-            start_s: t,
-            end_s: runner.t_s(),
-            success: app.is_ok(),
-            detail: match app {
-                Ok((eu, ed)) => format!("Ready: e_u {eu:+.3}, e_d {:+.1} mm", ed * 1e3),
+            stage,
+            start_s,
+            end_s: self.t_s(),
+            success: result.is_ok(),
+            detail: match &result {
+                Ok(v) => detail(v),
                 Err(s) => format!("stopped: {}", s.reason),
             },
         });
-        if let Ok(e) = app {
-            navigation_success = true;
-            time_to_ready_s = Some(runner.t_s());
-            ready_errors = Some(e);
-            runner.close_safe_stop();
-            runner.stage = Stage::Manipulation;
-            let t = runner.t_s();
-            let man = runner.manipulate(source)?;
-            stages.push(StageRecord {
-                stage: Stage::Manipulation,
-                start_s: t,
-                end_s: runner.t_s(),
-                success: man.is_ok(),
-                detail: match &man {
-                    Ok(m) => format!(
-                        "{} chunks, tracking RMS {:.4} rad",
-                        m.chunks_submitted, m.tracking_rms_rad
-                    ),
-                    Err(s) => format!("stopped: {}", s.reason),
-                },
-            });
-            if let Ok(m) = man {
-                manipulation = Some(m);
-                manipulation_done = true;
-            }
+        Ok(result)
+    }
+
+    /// Sub-goals, then the approach, then the manipulation, each only if the one before
+    /// succeeded.
+    fn run_stages(
+        &mut self,
+        task: &MissionTask,
+        source: &mut dyn ChunkSource,
+        stages: &mut Vec<StageRecord>,
+    ) -> Result<StagesOutcome, MissionError> {
+        let mut outcome = StagesOutcome::default();
+        let sub = self.stage(
+            Stage::Subgoals,
+            stages,
+            |r| r.subgoals(&task.plan),
+            |()| "all steps done".to_owned(),
+        )?;
+        if sub.is_err() {
+            return Ok(outcome);
+        }
+        let app = self.stage(
+            Stage::Approach,
+            stages,
+            |r| r.approach(task.stand_off_m),
+            |(eu, ed)| format!("Ready: e_u {eu:+.3}, e_d {:+.1} mm", ed * 1e3),
+        )?;
+        let Ok(errors) = app else { return Ok(outcome) };
+        outcome.ready = Some((self.t_s(), errors));
+        self.close_safe_stop();
+        let man = self.stage(
+            Stage::Manipulation,
+            stages,
+            |r| r.manipulate(source),
+            |m| {
+                format!(
+                    "{} chunks, tracking RMS {:.4} rad",
+                    m.chunks_submitted, m.tracking_rms_rad
+                )
+            },
+        )?;
+        outcome.manipulation = man.ok();
+        Ok(outcome)
+    }
+
+    /// The mission's report (and its summary line said).
+    fn report(
+        mut self,
+        task: &MissionTask,
+        manipulation_source: ManipulationSourceKind,
+        plan: Vec<String>,
+        stages: Vec<StageRecord>,
+        outcome: StagesOutcome,
+    ) -> MissionReport {
+        let end_t = self.t_s();
+        if let Some(i) = self.open_stop.take() {
+            let rec = &mut self.safe_stops[i];
+            rec.duration_s = end_t - rec.t_s;
+        }
+        let final_pose_error = match (self.monitor.base_pose(), self.monitor.ready_pose()) {
+            (Some(b), Some(r)) => Some(pose_error(&b, &r)),
+            _ => None,
+        };
+        let navigation_success = outcome.ready.is_some();
+        let manipulation_done = outcome.manipulation.is_some();
+        let manipulation_success = if manipulation_done {
+            self.monitor.task_success()
+        } else {
+            None
+        };
+        let success =
+            navigation_success && manipulation_done && manipulation_success.unwrap_or(true);
+        let mut perception = self.perception;
+        if perception.fused > 0 {
+            perception.mean_delay_s = self.delay_sum_s / f64::from(perception.fused);
+        }
+        let base_collisions = self.monitor.base_collisions();
+        let summary = format!(
+            "mission {} in {end_t:.1} s",
+            if success { "SUCCEEDED" } else { "FAILED" }
+        );
+        self.say(&summary);
+        let ready_errors = outcome.ready.map(|(_, e)| e);
+        MissionReport {
+            task: task.name.clone(),
+            instruction: task.instruction.clone(),
+            seed: task.seed,
+            planner: task.planner.clone(),
+            manipulation_source,
+            plan,
+            stages,
+            navigation_success,
+            time_to_ready_s: outcome.ready.map(|(t, _)| t),
+            final_pose_error,
+            ready_e_u: ready_errors.map(|e| e.0),
+            ready_e_d_m: ready_errors.map(|e| e.1),
+            safe_stops: self.safe_stops,
+            base_collisions,
+            manipulation_success,
+            manipulation: outcome.manipulation,
+            perception,
+            duration_s: end_t,
+            success,
         }
     }
-    let end_t = runner.t_s();
-    if let Some(i) = runner.open_stop.take() {
-        let rec = &mut runner.safe_stops[i];
-        rec.duration_s = end_t - rec.t_s;
-    }
-    let final_pose_error = match (runner.monitor.base_pose(), runner.monitor.ready_pose()) {
-        (Some(b), Some(r)) => Some(pose_error(&b, &r)),
-        _ => None,
-    };
-    let manipulation_success = if manipulation_done {
-        runner.monitor.task_success()
-    } else {
-        None
-    };
-    let success = navigation_success && manipulation_done && manipulation_success.unwrap_or(true);
-    let mut perception = runner.perception;
-    if perception.fused > 0 {
-        perception.mean_delay_s = runner.delay_sum_s / f64::from(perception.fused);
-    }
-    let base_collisions = runner.monitor.base_collisions();
-    let summary = format!(
-        "mission {} in {end_t:.1} s",
-        if success { "SUCCEEDED" } else { "FAILED" }
-    );
-    runner.say(&summary);
-    Ok(MissionReport {
-        task: task.name.clone(),
-        instruction: task.instruction.clone(),
-        seed: task.seed,
-        planner: task.planner.clone(),
-        manipulation_source: source.kind(),
-        plan: plan_text,
-        stages,
-        navigation_success,
-        time_to_ready_s,
-        final_pose_error,
-        ready_e_u: ready_errors.map(|e| e.0),
-        ready_e_d_m: ready_errors.map(|e| e.1),
-        safe_stops: runner.safe_stops,
-        base_collisions,
-        manipulation_success,
-        manipulation,
-        perception,
-        duration_s: end_t,
-        success,
-    })
 }
 
 #[cfg(test)]
