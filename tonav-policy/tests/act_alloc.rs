@@ -1,7 +1,7 @@
 //! Counts heap allocations of `ActPolicy::predict` after load (buffers are sized at load
 //! by a forward on zeros), on one thread and on two (the policy's own worker thread; the
 //! counting allocator sees every thread of the process), with packed weights and with
-//! every product on faer's row-major path.
+//! every product on faer's row-major path; post-norm ReLU and pre-norm GELU transformers.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod act_common;
@@ -17,8 +17,8 @@ fn allocations(fixture: &str, tag: &str, threads: usize, pack_weights: bool) -> 
     policy.set_threads(threads).unwrap();
     assert_eq!(policy.threads(), threads);
     let r = act_common::reference(fixture);
-    let (state, img) = act_common::observation(&r);
-    let images = [img.as_slice()];
+    let (state, images) = act_common::observation_images(&r);
+    let images: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();
     let obs = Observation {
         state: &state,
         images: &images,
@@ -47,6 +47,7 @@ fn predict_does_not_allocate_after_load_on_one_or_two_threads() {
         for (fixture, tag) in [
             (act_common::FIXTURE, "alloc-small"),
             (act_common::FIXTURE_FULL, "alloc-full"),
+            (act_common::FIXTURE_PRENORM, "alloc-prenorm"),
         ] {
             let n = allocations(
                 fixture,
@@ -61,5 +62,5 @@ fn predict_does_not_allocate_after_load_on_one_or_two_threads() {
             counts.push(n);
         }
     }
-    assert_eq!(counts, [0; 6]);
+    assert_eq!(counts, [0; 9]);
 }

@@ -5,9 +5,13 @@
 
 mod act_common;
 
-use act_common::{FIXTURE, FIXTURE_2CAM, FIXTURE_FULL, checkpoint, flat, observation, reference};
+use act_common::{
+    FIXTURE, FIXTURE_2CAM, FIXTURE_FULL, FIXTURE_PRENORM, checkpoint, flat, observation,
+    observation_images, reference,
+};
 use tonav_policy::act::{
-    ActError, ActPolicy, ChunkPrediction, LoadOptions, Observation, VelocitySource,
+    ActConfig, ActError, ActPolicy, ChunkPrediction, LoadOptions, NormMode, Observation,
+    VelocitySource,
 };
 
 fn max_abs(a: &[f32], b: &[f32]) -> f32 {
@@ -155,14 +159,6 @@ fn strict_loading_names_the_key() {
     let cfg = std::fs::read_to_string(shape.join("config.json")).unwrap();
     std::fs::write(
         shape.join("config.json"),
-        cfg.replace("\"pre_norm\": false", "\"pre_norm\": true"),
-    )
-    .unwrap();
-    assert!(
-        matches!(ActPolicy::load(&shape).unwrap_err(), ActError::ConfigValue { key, .. } if key == "pre_norm")
-    );
-    std::fs::write(
-        shape.join("config.json"),
         cfg.replace("\"MIN_MAX\"", "\"QUANTILES\""),
     )
     .unwrap();
@@ -170,6 +166,89 @@ fn strict_loading_names_the_key() {
         matches!(ActPolicy::load(&shape).unwrap_err(), ActError::ConfigValue { key, .. } if key == "normalization_mapping.STATE")
     );
     for d in [missing, unexpected, shape, no_stats] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+/// The value of `key` in a fixture's `config.json` replaced by `value`, through
+/// [`ActConfig::from_json`].
+fn parse_with(fixture: &str, key: &str, value: serde_json::Value) -> Result<ActConfig, ActError> {
+    let text = std::fs::read_to_string(format!("{fixture}/config.json")).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v[key] = value;
+    ActConfig::from_json(&v.to_string())
+}
+
+#[test]
+fn transformer_settings_other_than_pre_norm_and_relu_or_gelu_are_refused_naming_the_key() {
+    for fixture in [FIXTURE, FIXTURE_PRENORM] {
+        for (key, value) in [
+            ("feedforward_activation", serde_json::json!("relu")),
+            ("feedforward_activation", serde_json::json!("gelu")),
+            ("pre_norm", serde_json::json!(false)),
+            ("pre_norm", serde_json::json!(true)),
+        ] {
+            parse_with(fixture, key, value).unwrap();
+        }
+        // `glu` halves the feed-forward width (LeRobot's model cannot run with it);
+        // `silu`, `gelu_tanh` and the others are not LeRobot's.
+        for (key, value) in [
+            ("feedforward_activation", serde_json::json!("glu")),
+            ("feedforward_activation", serde_json::json!("silu")),
+            ("feedforward_activation", serde_json::json!("gelu_tanh")),
+            ("feedforward_activation", serde_json::json!("GELU")),
+            ("feedforward_activation", serde_json::json!(null)),
+            ("pre_norm", serde_json::json!("true")),
+            ("pre_norm", serde_json::json!(1)),
+        ] {
+            let err = parse_with(fixture, key, value.clone()).unwrap_err();
+            assert!(
+                matches!(&err, ActError::ConfigValue { key: k, value: v } if k == key && v.contains(&value.to_string())),
+                "{key} = {value}: {err:?}"
+            );
+            eprintln!("{err}");
+        }
+    }
+    // Through the loader too.
+    let dir = plain("silu");
+    edit_config(&dir, |v| v["feedforward_activation"] = "silu".into());
+    assert!(matches!(
+        ActPolicy::load(&dir).unwrap_err(),
+        ActError::ConfigValue { key, .. } if key == "feedforward_activation"
+    ));
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// A pre-norm checkpoint needs the final encoder LayerNorm, a post-norm one has none:
+/// `pre_norm` and the tensors must agree. The CVAE encoder's tensors (its own final
+/// LayerNorm included) are known and unused.
+#[test]
+fn pre_norm_and_the_encoder_norm_tensors_must_agree() {
+    let header = "model.safetensors.header.json";
+    let text = std::fs::read_to_string(format!("{FIXTURE_PRENORM}/{header}")).unwrap();
+    assert!(text.contains("\"model.vae_encoder.norm.weight\""));
+    let no_norm = checkpoint(FIXTURE_PRENORM, "prenorm-no-norm", header, None, |h| {
+        h.remove("model.encoder.norm.weight");
+    });
+    assert!(matches!(
+        ActPolicy::load(&no_norm).unwrap_err(),
+        ActError::MissingTensor { key, .. } if key == "model.encoder.norm.weight"
+    ));
+    // The post-norm fixture declared pre-norm lacks it too.
+    let post = plain("post-as-pre");
+    edit_config(&post, |v| v["pre_norm"] = true.into());
+    assert!(matches!(
+        ActPolicy::load(&post).unwrap_err(),
+        ActError::MissingTensor { key, .. } if key == "model.encoder.norm.weight"
+    ));
+    // The pre-norm fixture declared post-norm has it to spare.
+    let pre = checkpoint(FIXTURE_PRENORM, "pre-as-post", header, None, |_| {});
+    edit_config(&pre, |v| v["pre_norm"] = false.into());
+    assert!(matches!(
+        ActPolicy::load(&pre).unwrap_err(),
+        ActError::UnexpectedTensor { key, .. } if key.starts_with("model.encoder.norm.")
+    ));
+    for d in [no_norm, post, pre] {
         std::fs::remove_dir_all(d).unwrap();
     }
 }
@@ -440,24 +519,111 @@ fn two_cameras_match_lerobot_camera_after_camera() {
         ["observation.images.front", "observation.images.wrist"]
     );
     let r = reference(FIXTURE_2CAM);
-    let (state, front) = observation(&r);
-    let (h, w) = (64, 96);
-    let mut wrist = vec![0.0_f32; 3 * h * w];
-    for c in 0..3 {
-        for y in 0..h {
-            for x in 0..w {
-                wrist[(c * h + y) * w + x] = ((5 * y + 11 * x + 70 * c + 90) % 256) as f32 / 255.0;
-            }
-        }
-    }
+    let (state, images) = observation_images(&r);
+    let images: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();
+    assert_eq!(images.len(), 2);
     let out = policy
         .predict(&Observation {
             state: &state,
-            images: &[&front, &wrist],
+            images: &images,
         })
         .unwrap();
     let err = chunk_errors(&out, &r).0;
     assert!(err <= 1e-4, "{err}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// Issue 21: a pre-norm transformer (LayerNorm before attention and feed-forward, the
+/// final encoder LayerNorm) with exact GELU feed-forward layers, two decoder layers,
+/// two cameras, MIN_MAX state and action, a 100-step chunk; on one thread and two,
+/// with packed and with row-major weights.
+#[test]
+fn prenorm_gelu_checkpoint_matches_lerobot_within_1e4() {
+    let header = "model.safetensors.header.json";
+    let dir = checkpoint(FIXTURE_PRENORM, "prenorm", header, None, |_| {});
+    let r = reference(FIXTURE_PRENORM);
+    assert_eq!(r["pre_norm"], true);
+    assert_eq!(r["feedforward_activation"], "gelu");
+    let mut options = LoadOptions::default();
+    options.pack_weights = false;
+    let mut unpacked = ActPolicy::load_with(&dir, &options).unwrap();
+    let mut policy = ActPolicy::load(&dir).unwrap();
+    let cfg = policy.config().clone();
+    assert_eq!((cfg.chunk_size, cfg.n_decoder_layers), (100, 2));
+    assert_eq!(
+        (cfg.norm_state, cfg.norm_action),
+        (NormMode::MinMax, NormMode::MinMax)
+    );
+    // LeRobot's camera order, the key order of `input_features`.
+    let keys: Vec<&str> = cfg.cameras.iter().map(|c| c.key.as_str()).collect();
+    let lerobot: Vec<&str> = r["camera_order"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|k| k.as_str().unwrap())
+        .collect();
+    assert_eq!(keys, lerobot);
+    let (state, images) = observation_images(&r);
+    let images: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();
+    let obs = Observation {
+        state: &state,
+        images: &images,
+    };
+    for (threads, packed) in [(2, true), (1, true), (2, false), (1, false)] {
+        let policy = if packed { &mut policy } else { &mut unpacked };
+        policy.set_threads(threads).unwrap();
+        let out = policy.predict(&obs).unwrap();
+        assert_eq!(out.steps, 100);
+        let (err_norm, err) = chunk_errors(&out, &r);
+        eprintln!(
+            "pre-norm GELU parity, {threads} thread(s), packed weights {packed}: max |d| \
+             normalised chunk {err_norm:e}, raw chunk {err:e}"
+        );
+        assert!(err_norm <= 1e-4, "{err_norm}");
+        assert!(err <= 1e-4, "{err}");
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// The paper-size network made pre-norm GELU (with a final encoder LayerNorm added):
+/// large enough that the pre-norm LayerNorm and the GELU passes split between the two
+/// threads. There is no LeRobot reference for it (the small pre-norm fixture has one);
+/// the engine's configurations agree, and the chunk is not the post-norm one.
+#[test]
+fn full_size_prenorm_gelu_gives_one_chunk_on_every_configuration() {
+    let header = "model.safetensors.header.json";
+    let dir = checkpoint(FIXTURE_FULL, "full-prenorm", header, None, |h| {
+        let norm = h["model.decoder.norm.weight"].clone();
+        h.insert("model.encoder.norm.weight".into(), norm.clone());
+        h.insert("model.encoder.norm.bias".into(), norm);
+    });
+    edit_config(&dir, |v| {
+        v["pre_norm"] = true.into();
+        v["feedforward_activation"] = "gelu".into();
+    });
+    let r = reference(FIXTURE_FULL);
+    let (state, img) = observation(&r);
+    let obs = Observation {
+        state: &state,
+        images: &[&img],
+    };
+    let mut options = LoadOptions::default();
+    options.pack_weights = false;
+    let mut unpacked = ActPolicy::load_with(&dir, &options).unwrap();
+    let mut policy = ActPolicy::load(&dir).unwrap();
+    let mut chunks = Vec::new();
+    for (threads, packed) in [(2, true), (1, true), (2, false)] {
+        let policy = if packed { &mut policy } else { &mut unpacked };
+        policy.set_threads(threads).unwrap();
+        chunks.push(policy.predict(&obs).unwrap().positions_normalized.to_vec());
+    }
+    for other in &chunks[1..] {
+        let err = max_abs(&chunks[0], other);
+        assert!(err <= 1e-5, "{err}");
+    }
+    assert!(chunks[0].iter().all(|v| v.is_finite()));
+    let post_norm = max_abs(&chunks[0], &flat(&r["action_chunk_normalized"]));
+    assert!(post_norm > 1e-2, "{post_norm}");
     std::fs::remove_dir_all(dir).unwrap();
 }
 

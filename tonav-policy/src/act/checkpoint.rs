@@ -35,6 +35,58 @@ pub enum NormMode {
     Identity,
 }
 
+/// The activation of the transformer's feed-forward layers (`feedforward_activation`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Activation {
+    /// `relu`.
+    Relu,
+    /// `gelu`: PyTorch's exact (erf) form, `F.gelu`.
+    Gelu,
+}
+
+/// How the transformer layers are built: the settings of `config.json` that change the
+/// forward but not the tensors' shapes. (Kept out of [`ActConfig`], whose fields are
+/// public: code outside this crate builds it field by field.)
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Transformer {
+    /// `pre_norm`: LayerNorm before attention and feed-forward (residual around the
+    /// normalised sub-layer) and a final encoder LayerNorm `model.encoder.norm`, instead
+    /// of LayerNorm after each residual sum (`false`, LeRobot's default).
+    pub(crate) pre_norm: bool,
+    /// `feedforward_activation`.
+    pub(crate) activation: Activation,
+}
+
+impl Transformer {
+    fn from_config(v: &Value) -> Result<Self, ActError> {
+        let pre_norm = field(v, "pre_norm")?
+            .as_bool()
+            .ok_or_else(|| ActError::ConfigValue {
+                key: "pre_norm".into(),
+                value: format!("{} (expected true or false)", v["pre_norm"]),
+            })?;
+        // LeRobot also accepts `glu`, which halves the feed-forward width: its
+        // `linear2` then does not fit and the model cannot run.
+        let activation = match field(v, "feedforward_activation")?.as_str() {
+            Some("relu") => Activation::Relu,
+            Some("gelu") => Activation::Gelu,
+            _ => {
+                return Err(ActError::ConfigValue {
+                    key: "feedforward_activation".into(),
+                    value: format!(
+                        "{} (expected \"relu\" or \"gelu\")",
+                        v["feedforward_activation"]
+                    ),
+                });
+            }
+        };
+        Ok(Self {
+            pre_norm,
+            activation,
+        })
+    }
+}
+
 /// One camera input: its feature key and its `[3, height, width]` shape.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct CameraFeature {
@@ -143,14 +195,22 @@ fn shape_of(feature: &Value, key: &str) -> Result<Vec<usize>, ActError> {
 }
 
 impl ActConfig {
-    /// Parses and validates a LeRobot `config.json`.
+    /// Parses and validates a LeRobot `config.json`. Post-norm and pre-norm
+    /// transformers (`pre_norm`) with ReLU or GELU feed-forward layers
+    /// (`feedforward_activation`) are supported.
     ///
     /// # Errors
     /// [`ActError::ConfigMissing`] / [`ActError::ConfigValue`] naming the key of a missing
-    /// or unsupported value (type other than `act` / `act_velocity`, pre-norm, a non-ReLU activation, a
-    /// backbone other than resnet18, dilation, environment-state input, cameras of
-    /// different sizes, no camera, an output feature that is not ACTION-typed, …).
+    /// or unsupported value (type other than `act` / `act_velocity`, a non-boolean
+    /// `pre_norm`, an activation other than `relu` and `gelu`, a backbone other than
+    /// resnet18, dilation, environment-state input, cameras of different sizes, no
+    /// camera, an output feature that is not ACTION-typed, …).
     pub fn from_json(text: &str) -> Result<Self, ActError> {
+        Self::parse(text).map(|(config, _)| config)
+    }
+
+    /// As [`ActConfig::from_json`], with the transformer's settings.
+    pub(crate) fn parse(text: &str) -> Result<(Self, Transformer), ActError> {
         let v: Value = serde_json::from_str(text).map_err(|e| ActError::Json {
             file: "config.json".into(),
             message: e.to_string(),
@@ -182,8 +242,7 @@ impl ActConfig {
             "replace_final_stride_with_dilation",
             &Value::from(false),
         )?;
-        require(&v, "pre_norm", &Value::from(false))?;
-        require(&v, "feedforward_activation", &Value::from("relu"))?;
+        let transformer = Transformer::from_config(&v)?;
         let inputs =
             field(&v, "input_features")?
                 .as_object()
@@ -304,7 +363,7 @@ impl ActConfig {
                 ),
             });
         }
-        Ok(config)
+        Ok((config, transformer))
     }
 }
 

@@ -5,7 +5,8 @@
 //! `policy_preprocessor.json` / `policy_postprocessor.json`. Loading is strict: a missing,
 //! unexpected or mis-shaped tensor, a non-f32 tensor, an unsupported config value or a
 //! pickled checkpoint is an [`ActError`] naming the key. The CVAE's `vae_encoder*`
-//! tensors are training-only and skipped. The velocity extension adds
+//! tensors (its final LayerNorm `vae_encoder.norm` too, in a pre-norm checkpoint) are
+//! training-only and skipped. The velocity extension adds
 //! `model.velocity_head.{weight,bias}` (a linear layer on the decoder output, beside
 //! `model.action_head`) and `action.velocity` statistics in the unnormaliser's file,
 //! normalised with the ACTION mode. Checkpoints of type `act_velocity` (the LeRobot
@@ -17,10 +18,13 @@
 //! listed in [`ActConfig::extra_outputs`].
 //!
 //! The forward pass follows LeRobot's `modeling_act.py` in eval mode: latent token from
-//! a zero latent, ResNet-18 layer4 features with the 2D sine embedding, post-norm
-//! encoder layers with positions added to queries and keys only, one decoder pass over
-//! zero queries plus learned query positions, the decoder's final LayerNorm, then the
-//! heads. It is pure Rust: the convolutions are NHWC GEMMs with frozen batch norm folded
+//! a zero latent, ResNet-18 layer4 features with the 2D sine embedding, encoder layers
+//! with positions added to queries and keys only, one decoder pass over zero queries
+//! plus learned query positions, the decoder's final LayerNorm, then the heads. The
+//! transformer is post-norm (LayerNorm after each residual sum, LeRobot's default) or
+//! pre-norm (`pre_norm`: LayerNorm before each attention and feed-forward block, the
+//! residual around it, and a final encoder LayerNorm), with ReLU or exact (erf) GELU
+//! feed-forward layers (`feedforward_activation`). It is pure Rust: the convolutions are NHWC GEMMs with frozen batch norm folded
 //! into the weights at load (Winograd F(4x4, 3x3) for the 3x3 stride-1 ones of layers
 //! 1–2, F(2x2, 3x3) for those of layers 3–4, im2col for the others). On x86-64 CPUs with AVX-512F the weights of every product they
 //! outweigh (the transformer, layers 3–4, the Winograd planes) are packed at load for
@@ -429,7 +433,7 @@ impl ActPolicy {
             file: cfg_path,
             message: e.to_string(),
         })?;
-        let config = ActConfig::from_json(&text)?;
+        let (config, transformer) = ActConfig::parse(&text)?;
         let model_path = dir.join("model.safetensors");
         for pickled in ["pytorch_model.bin", "model.pt", "model.pth"] {
             if !model_path.exists() && dir.join(pickled).exists() {
@@ -441,7 +445,7 @@ impl ActPolicy {
         let limit = options.max_file_bytes;
         let mut tensors = TensorFile::read(&model_path, limit)?;
         let threads = std::thread::available_parallelism().map_or(1, usize::from);
-        let net = net::Network::load(&config, &mut tensors, threads.min(2), pack)?;
+        let net = net::Network::load(&config, transformer, &mut tensors, threads.min(2), pack)?;
         if let Some(key) = tensors
             .tensors
             .keys()

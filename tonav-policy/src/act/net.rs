@@ -1,6 +1,7 @@
 //! The ACT inference forward pass: ResNet-18 trunk in NHWC with frozen batch norm folded
 //! into the convolutions (Winograd for the 3x3 stride-1 ones, im2col GEMMs for the
-//! others), then the post-norm transformer on row-major tokens. Every matrix product
+//! others), then the transformer (post-norm or pre-norm, ReLU or GELU feed-forward) on
+//! row-major tokens. Every matrix product
 //! runs on one thread, through the layer's [`Weights`] (packed for the AVX-512 kernel or
 //! row-major for faer); the forward splits the large ones (and the attention heads,
 //! LayerNorm rows, pooling) between the two threads of its [`Team`], and fuses bias,
@@ -10,7 +11,7 @@ use faer::reborrow::ReborrowMut;
 use faer::{Accum, MatMut, MatRef, Par};
 
 use super::ActError;
-use super::checkpoint::{ActConfig, TensorFile};
+use super::checkpoint::{ActConfig, Activation, TensorFile, Transformer};
 use super::lanes::{self, vectorised};
 use super::packed::{Epilogue, Weights, WeightsRef};
 use super::team::Team;
@@ -426,6 +427,37 @@ impl Norm {
             layer_norm_rows(rows, add.map(|a| &a[at..at + rows.len()]), &self.w, &self.b);
         });
     }
+
+    /// The pre-norm step: `x += add` (the residual sum, when given), then
+    /// `out = LayerNorm(x)` per row, `x` kept.
+    fn run_into(&self, team: &mut Team, x: &mut [f32], add: Option<&[f32]>, out: &mut Vec<f32>) {
+        let (d, n) = (self.w.len(), x.len());
+        grow(out, n);
+        let (out, add) = (&mut out[..n], add.map(|a| &a[..n]));
+        let rows = n / d;
+        if team.threads() == 1 || n < PAR_MIN_VALUES || rows < 2 {
+            layer_norm_rows_into(x, add, &self.w, &self.b, out);
+            return;
+        }
+        let at = rows / 2 * d;
+        let (x0, x1) = x.split_at_mut(at);
+        let (o0, o1) = out.split_at_mut(at);
+        let (a0, a1) = add.map(|a| a.split_at(at)).unzip();
+        let (w, b) = (&self.w, &self.b);
+        team.join(
+            || layer_norm_rows_into(x0, a0, w, b, o0),
+            || layer_norm_rows_into(x1, a1, w, b, o1),
+        );
+    }
+}
+
+/// Mean and `1 / sqrt(variance + 1e-5)` of a LayerNorm row.
+#[inline(always)]
+fn moments(row: &[f32]) -> (f32, f32) {
+    let d = row.len() as f32;
+    let mean = lanes::sum_by(row, |v| v) / d;
+    let var = lanes::sum_by(row, |v| (v - mean) * (v - mean)) / d;
+    (mean, (var + 1e-5).sqrt().recip())
 }
 
 vectorised! {
@@ -438,14 +470,85 @@ fn layer_norm_rows(x: &mut [f32], add: Option<&[f32]>, w: &[f32], b: &[f32]) {
                 *v += y;
             }
         }
-        let mean = lanes::sum_by(row, |v| v) / d as f32;
-        let var = lanes::sum_by(row, |v| (v - mean) * (v - mean)) / d as f32;
-        let inv = (var + 1e-5).sqrt().recip();
+        let (mean, inv) = moments(row);
         for ((v, w), b) in row.iter_mut().zip(w).zip(b) {
             *v = (*v - mean) * inv * w + b;
         }
     }
 }
+}
+
+vectorised! {
+/// `x += add`, then `out = LayerNorm(x)`, for the rows of `x` (`w.len()` values each).
+fn layer_norm_rows_into(x: &mut [f32], add: Option<&[f32]>, w: &[f32], b: &[f32], out: &mut [f32]) {
+    let d = w.len();
+    for (r, (row, o)) in x.chunks_exact_mut(d).zip(out.chunks_exact_mut(d)).enumerate() {
+        if let Some(a) = add {
+            for (v, y) in row.iter_mut().zip(&a[r * d..(r + 1) * d]) {
+                *v += y;
+            }
+        }
+        let (mean, inv) = moments(row);
+        for (((o, v), w), b) in o.iter_mut().zip(&*row).zip(w).zip(b) {
+            *o = (v - mean) * inv * w + b;
+        }
+    }
+}
+}
+
+vectorised! {
+/// Exact GELU in place (see [`lanes::gelu`]).
+fn gelu_in_place(x: &mut [f32]) {
+    for v in x.iter_mut() {
+        *v = lanes::gelu(*v);
+    }
+}
+}
+
+/// The feed-forward block `linear2(act(linear1(x)))`.
+struct FeedForward {
+    lin1: Linear,
+    lin2: Linear,
+    activation: Activation,
+}
+
+impl FeedForward {
+    /// `{p}.linear1` `[ff, d]` and `{p}.linear2` `[d, ff]` for `rows` rows.
+    fn load(
+        t: &mut TensorFile,
+        p: &str,
+        (d, ff): (usize, usize),
+        rows: usize,
+        activation: Activation,
+        pack: bool,
+    ) -> Result<Self, ActError> {
+        Ok(Self {
+            lin1: Linear::load(t, &format!("{p}.linear1"), (ff, d), rows, pack)?,
+            lin2: Linear::load(t, &format!("{p}.linear2"), (d, ff), rows, pack)?,
+            activation,
+        })
+    }
+
+    /// `out[rows, d]` for the `rows` rows of `x`, with `hidden` as the `[rows, ff]`
+    /// buffer. ReLU is fused into the first product; GELU is a pass over its output.
+    fn run(
+        &self,
+        team: &mut Team,
+        x: &[f32],
+        rows: usize,
+        hidden: &mut Vec<f32>,
+        out: &mut Vec<f32>,
+    ) {
+        let relu = self.activation == Activation::Relu;
+        self.lin1.run(team, x, rows, hidden, relu);
+        if self.activation == Activation::Gelu {
+            let ff = self.lin1.n_out;
+            par_chunks(team, &mut hidden[..rows * ff], ff, |part, _| {
+                gelu_in_place(part);
+            });
+        }
+        self.lin2.run(team, hidden, rows, out, false);
+    }
 }
 
 /// `nn.MultiheadAttention` with packed `in_proj`.
@@ -674,8 +777,7 @@ impl Attention {
 
 struct EncoderLayer {
     attn: Attention,
-    lin1: Linear,
-    lin2: Linear,
+    ffn: FeedForward,
     norm1: Norm,
     norm2: Norm,
 }
@@ -683,8 +785,7 @@ struct EncoderLayer {
 struct DecoderLayer {
     self_attn: Attention,
     cross_attn: Attention,
-    lin1: Linear,
-    lin2: Linear,
+    ffn: FeedForward,
     norm1: Norm,
     norm2: Norm,
     norm3: Norm,
@@ -703,6 +804,8 @@ struct Scratch {
     col: Vec<f32>,
     wino_m: Vec<f32>,
     ff: Vec<f32>,
+    /// Pre-norm: the normalised rows a sub-layer reads.
+    normed: Vec<f32>,
 }
 
 /// The loaded network with its working buffers.
@@ -714,8 +817,12 @@ pub(crate) struct Network {
     latent_token: Vec<f32>,
     state_proj: Linear,
     encoder: Vec<EncoderLayer>,
+    /// Pre-norm: the final encoder LayerNorm (`model.encoder.norm`; LeRobot's post-norm
+    /// encoder has none).
+    encoder_norm: Option<Norm>,
     decoder: Vec<DecoderLayer>,
     decoder_norm: Norm,
+    pre_norm: bool,
     action_head: Linear,
     velocity_head: Option<Linear>,
     scratch: Scratch,
@@ -731,14 +838,15 @@ pub(crate) struct Network {
 }
 
 impl Network {
-    /// The network of `cfg` with the weights taken from `t`, computing on `threads`
-    /// threads (see [`Team::new`]).
+    /// The network of `cfg` and `transformer` with the weights taken from `t`,
+    /// computing on `threads` threads (see [`Team::new`]).
     ///
     /// With `pack`, the weights of the products they dominate are packed for the
     /// AVX-512 kernel where the CPU has it (see [`Weights::new`]); without, every
     /// product is faer's.
     pub(crate) fn load(
         cfg: &ActConfig,
+        transformer: Transformer,
         t: &mut TensorFile,
         threads: usize,
         pack: bool,
@@ -761,6 +869,7 @@ impl Network {
         let pos = encoder_pos(&pos_1d, cfg.cameras.len(), (fh, fw), d);
         let query_pos = t.take("model.decoder_pos_embed.weight", &[chunk, d])?;
         let heads = (d, cfg.n_heads);
+        let act = transformer.activation;
         let mut encoder = Vec::new();
         for i in 0..cfg.n_encoder_layers {
             let p = format!("model.encoder.layers.{i}");
@@ -773,12 +882,16 @@ impl Network {
                     None,
                     pack,
                 )?,
-                lin1: Linear::load(t, &format!("{p}.linear1"), (ff, d), tokens, pack)?,
-                lin2: Linear::load(t, &format!("{p}.linear2"), (d, ff), tokens, pack)?,
+                ffn: FeedForward::load(t, &p, (d, ff), tokens, act, pack)?,
                 norm1: Norm::load(t, &format!("{p}.norm1"), d)?,
                 norm2: Norm::load(t, &format!("{p}.norm2"), d)?,
             });
         }
+        let encoder_norm = if transformer.pre_norm {
+            Some(Norm::load(t, "model.encoder.norm", d)?)
+        } else {
+            None
+        };
         let mut decoder = Vec::new();
         for i in 0..cfg.n_decoder_layers {
             let p = format!("model.decoder.layers.{i}");
@@ -799,8 +912,7 @@ impl Network {
                     Some((&pos, tokens)),
                     pack,
                 )?,
-                lin1: Linear::load(t, &format!("{p}.linear1"), (ff, d), chunk, pack)?,
-                lin2: Linear::load(t, &format!("{p}.linear2"), (d, ff), chunk, pack)?,
+                ffn: FeedForward::load(t, &p, (d, ff), chunk, act, pack)?,
                 norm1: Norm::load(t, &format!("{p}.norm1"), d)?,
                 norm2: Norm::load(t, &format!("{p}.norm2"), d)?,
                 norm3: Norm::load(t, &format!("{p}.norm3"), d)?,
@@ -827,8 +939,10 @@ impl Network {
             latent_token: latent.b,
             state_proj,
             encoder,
+            encoder_norm,
             decoder,
             decoder_norm,
+            pre_norm: transformer.pre_norm,
             action_head,
             velocity_head,
             scratch: Scratch::default(),
@@ -920,22 +1034,37 @@ impl Network {
                 .run(&mut self.team, &self.feat_a, n_img, tokens, false);
             self.memory[base..base + n_img * d].copy_from_slice(&tokens[..n_img * d]);
         }
+        let c = self.cfg.chunk_size;
+        self.tgt.clear();
+        self.tgt.resize(c * d, 0.0);
+        if self.pre_norm {
+            self.transformer_pre_norm(s_len);
+        } else {
+            self.transformer_post_norm(s_len);
+        }
         let team = &mut self.team;
-        let s = &mut self.scratch;
-        // Encoder.
+        self.action_head
+            .run(team, &self.tgt, c, &mut self.actions, false);
+        if let Some(v) = &self.velocity_head {
+            v.run(team, &self.tgt, c, &mut self.velocities, false);
+        }
+    }
+
+    /// The post-norm encoder on the `s_len` token rows of `memory` and the decoder on
+    /// the zero rows of `tgt`, up to and including the decoder's final LayerNorm:
+    /// `x = LayerNorm(x + sublayer(x))` for each attention and feed-forward block.
+    fn transformer_post_norm(&mut self, s_len: usize) {
+        let (team, s, c) = (&mut self.team, &mut self.scratch, self.cfg.chunk_size);
         for layer in &self.encoder {
             let mut out = std::mem::take(&mut s.b);
             layer.attn.run_self(team, &self.memory, s_len, s, &mut out);
             layer.norm1.run(team, &mut self.memory, Some(&out));
-            layer.lin1.run(team, &self.memory, s_len, &mut s.ff, true);
-            layer.lin2.run(team, &s.ff, s_len, &mut out, false);
+            layer
+                .ffn
+                .run(team, &self.memory, s_len, &mut s.ff, &mut out);
             layer.norm2.run(team, &mut self.memory, Some(&out));
             s.b = out;
         }
-        // Decoder.
-        let c = self.cfg.chunk_size;
-        self.tgt.clear();
-        self.tgt.resize(c * d, 0.0);
         for layer in &self.decoder {
             let mut out = std::mem::take(&mut s.b);
             layer.self_attn.run_self(team, &self.tgt, c, s, &mut out);
@@ -945,17 +1074,57 @@ impl Network {
                 .cross_attn
                 .run_cross(team, (&self.tgt, c), mem, s, &mut out);
             layer.norm2.run(team, &mut self.tgt, Some(&out));
-            layer.lin1.run(team, &self.tgt, c, &mut s.ff, true);
-            layer.lin2.run(team, &s.ff, c, &mut out, false);
+            layer.ffn.run(team, &self.tgt, c, &mut s.ff, &mut out);
             layer.norm3.run(team, &mut self.tgt, Some(&out));
             s.b = out;
         }
         self.decoder_norm.run(team, &mut self.tgt, None);
-        self.action_head
-            .run(team, &self.tgt, c, &mut self.actions, false);
-        if let Some(v) = &self.velocity_head {
-            v.run(team, &self.tgt, c, &mut self.velocities, false);
+    }
+
+    /// As [`Network::transformer_post_norm`], pre-norm: `x = x + sublayer(LayerNorm(x))`
+    /// for each block, then the final encoder LayerNorm on `memory` and the decoder's
+    /// on `tgt`. Each residual sum is done by the LayerNorm that follows it (the next
+    /// block's, or the final one), in the same pass.
+    fn transformer_pre_norm(&mut self, s_len: usize) {
+        let (team, s, c) = (&mut self.team, &mut self.scratch, self.cfg.chunk_size);
+        for (i, layer) in self.encoder.iter().enumerate() {
+            // `out` holds the previous layer's feed-forward output, not yet added.
+            let mut out = std::mem::take(&mut s.b);
+            let mut y = std::mem::take(&mut s.normed);
+            let pending = (i > 0).then_some(out.as_slice());
+            layer
+                .norm1
+                .run_into(team, &mut self.memory, pending, &mut y);
+            layer.attn.run_self(team, &y, s_len, s, &mut out);
+            layer
+                .norm2
+                .run_into(team, &mut self.memory, Some(&out), &mut y);
+            layer.ffn.run(team, &y, s_len, &mut s.ff, &mut out);
+            s.b = out;
+            s.normed = y;
         }
+        if let Some(norm) = &self.encoder_norm {
+            norm.run(team, &mut self.memory, Some(&s.b));
+        }
+        for (i, layer) in self.decoder.iter().enumerate() {
+            let mut out = std::mem::take(&mut s.b);
+            let mut y = std::mem::take(&mut s.normed);
+            let pending = (i > 0).then_some(out.as_slice());
+            layer.norm1.run_into(team, &mut self.tgt, pending, &mut y);
+            layer.self_attn.run_self(team, &y, c, s, &mut out);
+            layer
+                .norm2
+                .run_into(team, &mut self.tgt, Some(&out), &mut y);
+            let mem = (self.memory.as_slice(), s_len);
+            layer.cross_attn.run_cross(team, (&y, c), mem, s, &mut out);
+            layer
+                .norm3
+                .run_into(team, &mut self.tgt, Some(&out), &mut y);
+            layer.ffn.run(team, &y, c, &mut s.ff, &mut out);
+            s.b = out;
+            s.normed = y;
+        }
+        self.decoder_norm.run(team, &mut self.tgt, Some(&s.b));
     }
 
     /// ResNet-18 on one CHW image; leaves the layer4 map (NHWC) in `feat_a`.

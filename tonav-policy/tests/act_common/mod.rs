@@ -19,6 +19,9 @@ pub const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/act_fixtur
 pub const FIXTURE_FULL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/act_fixture_full");
 /// The small config with a second camera, `observation.images.wrist`.
 pub const FIXTURE_2CAM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/act_fixture_2cam");
+/// The two-camera config with a pre-norm GELU transformer (two decoder layers), MIN_MAX
+/// state and action, chunk 100.
+pub const FIXTURE_PRENORM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/act_fixture_prenorm");
 
 pub fn fnv1a(name: &str) -> u32 {
     name.bytes().fold(0x811C_9DC5_u32, |h, b| {
@@ -134,6 +137,28 @@ pub fn flat(v: &Value) -> Vec<f32> {
         .collect()
 }
 
+/// A CHW image of `(h, w)` whose pixel at channel `c`, row `y`, column `x` is
+/// `byte(c, y, x) mod 256` scaled to [0, 1].
+fn pattern(h: usize, w: usize, byte: impl Fn(usize, usize, usize) -> usize) -> Vec<f32> {
+    let mut img = vec![0.0_f32; 3 * h * w];
+    for c in 0..3 {
+        for y in 0..h {
+            for x in 0..w {
+                img[(c * h + y) * w + x] = (byte(c, y, x) % 256) as f32 / 255.0;
+            }
+        }
+    }
+    img
+}
+
+fn image_hw(r: &Value) -> (usize, usize) {
+    (
+        r["image_hw"][0].as_u64().unwrap() as usize,
+        r["image_hw"][1].as_u64().unwrap() as usize,
+    )
+}
+
+/// The reference's raw state and its (front) camera image, `image_rule`.
 pub fn observation(r: &Value) -> (Vec<f32>, Vec<f32>) {
     let state: Vec<f32> = r["state"]
         .as_array()
@@ -141,17 +166,18 @@ pub fn observation(r: &Value) -> (Vec<f32>, Vec<f32>) {
         .iter()
         .map(|x| x.as_f64().unwrap() as f32)
         .collect();
-    let (h, w) = (
-        r["image_hw"][0].as_u64().unwrap() as usize,
-        r["image_hw"][1].as_u64().unwrap() as usize,
-    );
-    let mut img = vec![0.0_f32; 3 * h * w];
-    for c in 0..3 {
-        for y in 0..h {
-            for x in 0..w {
-                img[(c * h + y) * w + x] = ((7 * y + 3 * x + 50 * c) % 256) as f32 / 255.0;
-            }
-        }
+    let (h, w) = image_hw(r);
+    (state, pattern(h, w, |c, y, x| 7 * y + 3 * x + 50 * c))
+}
+
+/// The reference's raw state and one image per camera, in the fixture's camera order:
+/// the front image, then the wrist image (`wrist_image_rule`) where there is one.
+pub fn observation_images(r: &Value) -> (Vec<f32>, Vec<Vec<f32>>) {
+    let (state, front) = observation(r);
+    let mut images = vec![front];
+    if r.get("wrist_image_rule").is_some() {
+        let (h, w) = image_hw(r);
+        images.push(pattern(h, w, |c, y, x| 5 * y + 11 * x + 70 * c + 90));
     }
-    (state, img)
+    (state, images)
 }
