@@ -32,7 +32,7 @@ use tonav_control::{
 use tonav_core::{JointLimits, JointVector, PIPER_ARM_JOINTS, Timestamp};
 use tonav_dataset::{DatasetWriter, Frame, RgbFrame};
 use tonav_hw::{
-    Arm, Error as _, ErrorKind, FixedRateLoop, GripperCommand, LatestReader, LoopConfig,
+    Arm, Error as _, ErrorKind, FixedRateLoop, Gripper, GripperCommand, LatestReader, LoopConfig,
     LoopReport, MonotonicClock, RgbdCamera, Tick, latest,
 };
 
@@ -201,7 +201,7 @@ impl TeleopController {
     /// # Errors
     /// The arms' errors (by kind), and [`TeleopError::Control`] for a master reading the
     /// estimator rejects (non-finite, time not advancing).
-    pub fn step<M: Arm<JOINTS>, F: Arm<JOINTS>>(
+    pub fn step<M: Arm<JOINTS> + Gripper, F: Arm<JOINTS> + Gripper>(
         &mut self,
         master: &mut M,
         follower: &mut F,
@@ -322,8 +322,8 @@ pub fn run_session<M, F, W, C>(
     max_cycles: u64,
 ) -> Result<SessionResult<C>, TeleopError>
 where
-    M: Arm<JOINTS> + Send + 'static,
-    F: Arm<JOINTS> + Send + 'static,
+    M: Arm<JOINTS> + Gripper + Send + 'static,
+    F: Arm<JOINTS> + Gripper + Send + 'static,
     W: World,
     C: RgbdCamera + Send + 'static,
 {

@@ -17,7 +17,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use tonav_core::{JointVector, TimeDelta, Timestamp};
 use tonav_dataset::{DatasetSpec, DatasetWriter};
-use tonav_hw::{Arm, GripperCommand, Tick};
+use tonav_hw::{Arm, Gripper, GripperCommand, Tick};
 use tonav_sim::{JointTrajectory, Scenario, Sim, SimArm, SimCamera};
 
 use super::{Recording, TeleopConfig, TeleopError, TeleopStats, World, run_session};

@@ -1,32 +1,9 @@
-//! The [`Arm`] trait: a joint-space manipulator with an optional gripper.
+//! The [`Arm`] trait: a joint-space manipulator (its gripper, if any, is a
+//! [`crate::Gripper`]).
 
-use tonav_core::{JointState, JointVector, MitCommand, Timestamp};
+use tonav_core::{JointState, JointVector, MitCommand};
 
 use crate::ErrorType;
-
-/// What the gripper should do: open to a width and squeeze with at most an effort.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-pub struct GripperCommand {
-    /// Target opening (jaw stroke), m. `0` is closed.
-    pub opening_m: f64,
-    /// Maximum gripping effort, N·m (the Piper's unit; a linear gripper reads it as N).
-    pub effort_nm: f64,
-}
-
-/// What the gripper reports.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-pub struct GripperState {
-    /// When the state was measured.
-    pub stamp: Timestamp,
-    /// Current opening (jaw stroke), m.
-    pub opening_m: f64,
-    /// Current effort, N·m.
-    pub effort_nm: f64,
-    /// `true` if the gripper's driver is enabled.
-    pub enabled: bool,
-}
 
 /// A manipulator with `N` actuated joints, commanded in joint space.
 ///
@@ -80,19 +57,6 @@ pub trait Arm<const N: usize>: ErrorType {
     /// As [`Arm::read_state`].
     fn is_enabled(&mut self) -> Result<bool, Self::Error>;
 
-    /// Commands the gripper.
-    ///
-    /// # Errors
-    /// [`crate::ErrorKind::LimitExceeded`] for values out of range, bus errors;
-    /// [`crate::ErrorKind::Other`] from an arm without a gripper.
-    fn send_gripper(&mut self, command: &GripperCommand) -> Result<(), Self::Error>;
-
-    /// The latest gripper state.
-    ///
-    /// # Errors
-    /// As [`Arm::send_gripper`].
-    fn read_gripper(&mut self) -> Result<GripperState, Self::Error>;
-
     /// Sends the impedance law `tau = kp (q_ref - q) + kd (qd_ref - qd) + tau_ff` with the
     /// same gains on every joint (positions rad, velocities rad/s, torques N·m).
     ///
@@ -115,6 +79,19 @@ pub trait Arm<const N: usize>: ErrorType {
         });
         self.send_mit(&commands)
     }
+
+    /// Holds the joints where they are now: reads the state and sends an impedance
+    /// command to it with zero velocity and feed-forward, gains `kp` (N·m/rad) and `kd`
+    /// (N·m·s/rad) on every joint. What a controller sends when it must stop moving the
+    /// arm without letting it fall ([`Arm::disable`] would).
+    ///
+    /// # Errors
+    /// As [`Arm::read_state`] and [`Arm::send_mit`].
+    fn hold(&mut self, kp: f64, kd: f64) -> Result<(), Self::Error> {
+        let q = self.read_state()?.position_rad;
+        let zero = JointVector::zeros();
+        self.send_impedance(&q, &zero, &zero, kp, kd)
+    }
 }
 
 impl<const N: usize, T: Arm<N> + ?Sized> Arm<N> for &mut T {
@@ -136,11 +113,8 @@ impl<const N: usize, T: Arm<N> + ?Sized> Arm<N> for &mut T {
     fn is_enabled(&mut self) -> Result<bool, Self::Error> {
         T::is_enabled(self)
     }
-    fn send_gripper(&mut self, command: &GripperCommand) -> Result<(), Self::Error> {
-        T::send_gripper(self, command)
-    }
-    fn read_gripper(&mut self) -> Result<GripperState, Self::Error> {
-        T::read_gripper(self)
+    fn hold(&mut self, kp: f64, kd: f64) -> Result<(), Self::Error> {
+        T::hold(self, kp, kd)
     }
     fn send_impedance(
         &mut self,

@@ -27,6 +27,9 @@ pub enum ErrorKind {
     /// The device stopped talking (no feedback within the watchdog period) or the
     /// transport was closed.
     Disconnected,
+    /// The device cannot do this at all (a base without lateral motion asked to strafe, a
+    /// camera without depth): not a fault, and retrying will not help.
+    Unsupported,
     /// Anything else; see the implementation's own error for details.
     Other,
 }
@@ -42,6 +45,7 @@ impl ErrorKind {
             Self::NotEnabled => "device not enabled",
             Self::LimitExceeded => "value out of limits",
             Self::Disconnected => "device disconnected",
+            Self::Unsupported => "not supported by the device",
             Self::Other => "other error",
         }
     }

@@ -17,19 +17,21 @@ mod clock;
 mod error;
 #[cfg(feature = "go2")]
 pub mod go2;
+mod gripper;
 pub mod piper;
 #[cfg(feature = "std")]
 mod runner;
 mod segmenter;
 mod stats;
 
-pub use arm::{Arm, GripperCommand, GripperState};
+pub use arm::Arm;
 pub use base::{MobileBase, Odometry};
 pub use camera::{RgbdCamera, RgbdFrame};
 #[cfg(feature = "std")]
 pub use clock::MonotonicClock;
 pub use clock::{Clock, ManualClock};
 pub use error::{Error, ErrorKind, ErrorType};
+pub use gripper::{Gripper, GripperCommand, GripperState};
 #[cfg(feature = "std")]
 pub use runner::{
     FixedRateLoop, LatestReader, LatestWriter, LoopConfig, LoopError, LoopHandle, LoopReport, Tick,

@@ -10,7 +10,7 @@ use tonav_hw::piper::{
     FirmwareVersion, MitCodec, PiperArm, PiperConfig, PiperError, RangePolicy, TorqueScaling,
     decode_feedback, ids,
 };
-use tonav_hw::{Arm, Error, ErrorKind, GripperCommand, ManualClock};
+use tonav_hw::{Arm, Error, ErrorKind, Gripper, GripperCommand, ManualClock};
 
 fn be32(v: i32) -> [u8; 4] {
     v.to_be_bytes()

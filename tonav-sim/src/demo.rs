@@ -3,7 +3,7 @@
 use tonav_core::{JointVector, TimeDelta};
 
 use super::{JointTrajectory, Sim, SimError, TaskStatus};
-use tonav_hw::{Arm, GripperCommand};
+use tonav_hw::{Arm, Gripper, GripperCommand};
 
 /// The paper's control rate, Hz.
 pub const CONTROL_RATE_HZ: f64 = 220.0;

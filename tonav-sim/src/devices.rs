@@ -8,8 +8,8 @@ use super::SimError;
 use super::camera::FrameBuffers;
 use super::world::Sim;
 use tonav_hw::{
-    Arm, ErrorType, GripperCommand, GripperState, MobileBase, Odometry, RgbImage, RgbdCamera,
-    RgbdFrame,
+    Arm, ErrorType, Gripper, GripperCommand, GripperState, MobileBase, Odometry, RgbImage,
+    RgbdCamera, RgbdFrame,
 };
 
 fn quantise(x: f64, q: f64) -> f64 {
@@ -161,7 +161,9 @@ impl Arm<PIPER_ARM_JOINTS> for SimArm {
     fn is_enabled(&mut self) -> Result<bool, SimError> {
         Ok(self.sim.lock()?.arm.enabled)
     }
+}
 
+impl Gripper for SimArm {
     fn send_gripper(&mut self, command: &GripperCommand) -> Result<(), SimError> {
         let max = tonav_core::PIPER_GRIPPER_MAX_OPENING_M;
         if !(command.opening_m.is_finite() && (0.0..=max).contains(&command.opening_m)) {

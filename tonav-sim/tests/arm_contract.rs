@@ -26,6 +26,8 @@ fn contract<A: Arm<PIPER_ARM_JOINTS>>(arm: &mut A, mut settle: impl FnMut()) {
     assert!(!arm.is_enabled().unwrap());
     let kind = arm.send_mit(&[HOLD; 6]).map_err(|e| e.kind());
     assert_eq!(kind, Err(ErrorKind::NotEnabled));
+    let kind = arm.hold(HOLD.kp, HOLD.kd).map_err(|e| e.kind());
+    assert_eq!(kind, Err(ErrorKind::NotEnabled));
 
     arm.enable().unwrap();
     settle();
@@ -42,6 +44,11 @@ fn contract<A: Arm<PIPER_ARM_JOINTS>>(arm: &mut A, mut settle: impl FnMut()) {
     let zeros = tonav_core::JointVector::<6>::zeros();
     arm.send_impedance(&zeros, &zeros, &zeros, HOLD.kp, HOLD.kd)
         .unwrap();
+    // Holding where the arm is: accepted when enabled; a gain the drivers cannot take
+    // is refused like any other out-of-range command.
+    arm.hold(HOLD.kp, HOLD.kd).unwrap();
+    let kind = arm.hold(f64::NAN, HOLD.kd).map_err(|e| e.kind());
+    assert_eq!(kind, Err(ErrorKind::LimitExceeded));
 
     let s = arm.read_state().unwrap();
     assert!(s.is_finite());

@@ -9,7 +9,7 @@ use super::codec::{
 use super::feedback::{Feedback, GripperFeedback, HighSpeed, LowSpeed, decode_feedback};
 use super::firmware::{FirmwareAssembler, FirmwareVersion, TorqueScaling};
 use crate::can::{CanBus, CanFrame};
-use crate::{Arm, Clock, Error, ErrorKind, ErrorType, GripperCommand, GripperState};
+use crate::{Arm, Clock, Error, ErrorKind, ErrorType, Gripper, GripperCommand, GripperState};
 
 /// Errors of [`PiperArm`].
 #[derive(Debug, thiserror::Error)]
@@ -628,7 +628,9 @@ impl<B: CanBus, C: Clock> Arm<PIPER_ARM_JOINTS> for PiperArm<B, C> {
         self.check_watchdog()?;
         Ok(self.all_enabled())
     }
+}
 
+impl<B: CanBus, C: Clock> Gripper for PiperArm<B, C> {
     fn send_gripper(&mut self, command: &GripperCommand) -> Result<(), Self::Error> {
         self.check_watchdog()?;
         let max = self.config.gripper_max_opening_m;

@@ -21,7 +21,7 @@ use super::feedback::{
 };
 use super::firmware::{FirmwareVersion, TorqueScaling};
 use crate::can::{CanBus, CanFrame};
-use crate::{Arm, ErrorType, GripperCommand};
+use crate::{Arm, ErrorType, Gripper, GripperCommand};
 
 /// The feedback frame of `feedback`, byte for byte what
 /// [`decode_feedback`](super::decode_feedback) reads back.
@@ -179,7 +179,7 @@ pub struct VirtualPiperStats {
 ///   have arrived, go to [`Arm::send_mit`];
 /// - 0x155..0x157: joint position targets, to [`Arm::send_position`] once complete;
 /// - 0x150 quick stop: holds the current position; resume: disables the drivers;
-/// - 0x159: the gripper command, to [`Arm::send_gripper`].
+/// - 0x159: the gripper command, to [`Gripper::send_gripper`].
 ///
 /// Feedback is published when the host reads and the inner arm's state has a new
 /// stamp (in a simulation: once per world step the host polls after): high-speed
@@ -199,7 +199,7 @@ pub struct VirtualPiper<A> {
     stats: VirtualPiperStats,
 }
 
-impl<A: Arm<PIPER_ARM_JOINTS>> VirtualPiper<A> {
+impl<A: Arm<PIPER_ARM_JOINTS> + Gripper> VirtualPiper<A> {
     /// An emulated controller in front of `arm`.
     #[must_use]
     pub fn new(arm: A, config: VirtualPiperConfig) -> Self {
@@ -496,7 +496,7 @@ impl<A> ErrorType for VirtualPiper<A> {
     type Error = core::convert::Infallible;
 }
 
-impl<A: Arm<PIPER_ARM_JOINTS>> CanBus for VirtualPiper<A> {
+impl<A: Arm<PIPER_ARM_JOINTS> + Gripper> CanBus for VirtualPiper<A> {
     fn transmit(&mut self, frame: &CanFrame) -> Result<(), Self::Error> {
         self.handle(frame);
         Ok(())
@@ -561,6 +561,9 @@ mod tests {
         fn is_enabled(&mut self) -> Result<bool, Self::Error> {
             Ok(self.enabled)
         }
+    }
+
+    impl Gripper for Recorder {
         fn send_gripper(&mut self, _: &GripperCommand) -> Result<(), Self::Error> {
             Ok(())
         }
