@@ -227,11 +227,14 @@ fn an_arm_whose_firmware_is_not_identified_is_refused_without_a_motion_frame() {
 /// A pacer on a manual clock: waiting moves the clock.
 struct ManualPacer(Arc<ManualClock>);
 
-impl Pacer for ManualPacer {
-    type Error = core::convert::Infallible;
+impl Clock for ManualPacer {
     fn now(&self) -> Timestamp {
         self.0.now()
     }
+}
+
+impl Pacer for ManualPacer {
+    type Error = core::convert::Infallible;
     fn wait_until(&mut self, deadline: Timestamp) -> Result<(), Self::Error> {
         self.0.set(deadline);
         Ok(())

@@ -6,7 +6,9 @@ use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use tonav::control::{AamConfig, AamController, Footprint, SafetyFilter, SafetyFilterConfig};
+use tonav::control::{
+    AamConfig, AamController, Footprint, SafetyCheck, SafetyFilter, SafetyFilterConfig,
+};
 use tonav::core::{BaseTwist, CameraMotion, TimeDelta};
 use tonav::filter::{EgoMotionKf, FilterConfig};
 use tonav::hw::{
@@ -42,7 +44,7 @@ pub(crate) fn bench_loop(
     let mut camera = sim.camera()?;
     let mut segmenter = sim.segmenter()?;
     let base_from_camera = sim.base_from_camera()?;
-    let mut filter: EgoMotionKf = EgoMotionKf::new(FilterConfig::default(), sim.now())?;
+    let mut filter: EgoMotionKf = EgoMotionKf::with_capacities(FilterConfig::default(), sim.now())?;
     let mut aam = AamController::new(AamConfig::default(), camera.intrinsics(), base_from_camera)?;
     let mut safety = SafetyFilter::new(SafetyFilterConfig::default(), Footprint::go2w())?;
     let query = scenario.task.query.clone();
@@ -73,7 +75,7 @@ pub(crate) fn bench_loop(
                 }
             }
             while segmenter.poll()?.is_some() {}
-            let out = aam.step(sim.now(), filter.estimate().as_ref(), false);
+            let out = aam.step(sim.now(), filter.estimate().as_ref(), SafetyCheck::Clear);
             let safe = safety.filter(&out.twist, period, &[]);
             base.send_twist(&safe.twist)?;
             Ok(())

@@ -1,5 +1,5 @@
-//! What the mission runs on: the robot's devices, a pacer that says how time passes, an
-//! optional monitor that sees the ground truth, and the source of manipulation chunks.
+//! What the mission runs on: the robot's devices (time passes through a
+//! [`tonav_hw::Pacer`]), an optional monitor that sees the ground truth, and the source of manipulation chunks.
 
 use tonav_core::{
     ActionVelocityChunk, BaseTwist, JointState, JointVector, PIPER_ARM_JOINTS, Pose3, Timestamp,
@@ -27,54 +27,6 @@ pub struct Robot<A, B, C, S> {
     pub segmenter: S,
     /// `p_base = base_from_camera * p_camera`, m.
     pub base_from_camera: Pose3,
-}
-
-/// How the control loop's time passes: on hardware it sleeps until the deadline; in the
-/// simulator it steps the world to it.
-pub trait Pacer {
-    /// The error of waiting.
-    type Error: tonav_hw::Error;
-
-    /// The time now, on the same clock as the devices' stamps.
-    fn now(&self) -> Timestamp;
-
-    /// Returns once the time is at least `deadline`.
-    ///
-    /// # Errors
-    /// Whatever prevents time from passing (a broken simulation).
-    fn wait_until(&mut self, deadline: Timestamp) -> Result<(), Self::Error>;
-}
-
-/// The pacer of real hardware: the operating system's monotonic clock and `sleep`.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct WallClockPacer {
-    clock: tonav_hw::MonotonicClock,
-}
-
-impl WallClockPacer {
-    /// A pacer on `clock` (the devices' clock).
-    #[must_use]
-    pub fn new(clock: tonav_hw::MonotonicClock) -> Self {
-        Self { clock }
-    }
-}
-
-impl Pacer for WallClockPacer {
-    type Error = core::convert::Infallible;
-
-    fn now(&self) -> Timestamp {
-        tonav_hw::Clock::now(&self.clock)
-    }
-
-    fn wait_until(&mut self, deadline: Timestamp) -> Result<(), Self::Error> {
-        let now = self.now();
-        if let Some(d) = deadline.checked_since(now).filter(|d| d.is_positive()) {
-            std::thread::sleep(core::time::Duration::from_nanos(
-                u64::try_from(d.as_nanos()).unwrap_or(0),
-            ));
-        }
-        Ok(())
-    }
 }
 
 /// One control tick as the mission saw it, for monitors (plots, logs).

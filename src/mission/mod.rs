@@ -50,8 +50,7 @@ pub use config::{
     ManipulationSettings, MissionConfig, PerceptionSettings, SafetySettings, SubgoalSettings,
 };
 pub use devices::{
-    ArmChunk, CHUNK_LEN, ChunkSource, DemonstratorSource, Monitor, Pacer, Robot, TickRecord,
-    WallClockPacer,
+    ArmChunk, CHUNK_LEN, ChunkSource, DemonstratorSource, Monitor, Robot, TickRecord,
 };
 pub use error::MissionError;
 pub use pipeline::{MissionTask, pose_error, run_mission, step_text};
@@ -60,3 +59,5 @@ pub use report::{
     PerceptionMetrics, PlannerKind, PolicyLatency, PolicyVelocitySource, PoseError, SafeStopReason,
     SafeStopRecord, Stage, StageRecord, format_table,
 };
+/// How time passes for the mission loop (defined in `tonav-hw` beside its clocks).
+pub use tonav_hw::{Pacer, WallClockPacer};

@@ -4,7 +4,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use tonav_control::{
     AamController, AamMode, ControlError, Footprint, ImpedanceController, ImpedanceReference,
-    MitRanges, SafetyFilter, SafetyVerdict, SubgoalExecutor, SubgoalStatus, planar_pose,
+    MitRanges, SafetyCheck, SafetyFilter, SafetyVerdict, SubgoalExecutor, SubgoalStatus,
+    planar_pose,
 };
 use tonav_core::nalgebra::{Isometry3, Vector3};
 use tonav_core::{
@@ -12,10 +13,10 @@ use tonav_core::{
     PIPER_ARM_JOINTS, Pose3, TimeDelta, Timestamp,
 };
 use tonav_filter::{EgoMotionKf, GateOutcome};
-use tonav_hw::{Arm, MobileBase, RgbdCamera, Segmenter};
+use tonav_hw::{Arm, MobileBase, Pacer, RgbdCamera, Segmenter};
 use tonav_policy::executor::{ChunkExecutor, ChunkVelocities};
 
-use super::devices::{CHUNK_LEN, ChunkSource, Monitor, Pacer, Robot, TickRecord};
+use super::devices::{CHUNK_LEN, ChunkSource, Monitor, Robot, TickRecord};
 use super::manipulation_meter::ManipulationMeter;
 use super::perception::{FrameOutcome, PerceptionFrontEnd, TargetSighting};
 use super::report::{
@@ -407,7 +408,11 @@ where
                 return Ok(Err(self.terminal_stop(SafeStopReason::Interrupted)?));
             }
             let estimate = self.filter.estimate();
-            let out = aam.step(self.now, estimate.as_ref(), violated);
+            let out = aam.step(
+                self.now,
+                estimate.as_ref(),
+                SafetyCheck::violated_if(violated),
+            );
             if last_mode != Some(out.mode) {
                 match out.mode {
                     AamMode::SafeStop(r) => {
@@ -729,7 +734,7 @@ where
     ) -> Result<Self, MissionError> {
         let intrinsics = robot.camera.intrinsics();
         let start = pacer.now();
-        let filter = EgoMotionKf::new(config.filter.to_config()?, start)
+        let filter = EgoMotionKf::with_capacities(config.filter.to_config()?, start)
             .map_err(|e| MissionError::config("filter", e.to_string()))?;
         let s = &config.safety;
         let [hx, hy, hz] = s.footprint_half_extents_m;

@@ -14,10 +14,12 @@
 
 use std::sync::atomic::AtomicBool;
 
-use tonav_core::{Pose3, Timestamp};
+use tonav_core::Pose3;
+/// The simulator's pacer (defined in `tonav-sim`).
+pub use tonav_sim::SimPacer;
 use tonav_sim::{GroundTruth, JointTrajectory, Scenario, Sim, SimError, TaskKind};
 
-use super::devices::{ChunkSource, DemonstratorSource, Monitor, Pacer, Robot, TickRecord};
+use super::devices::{ChunkSource, DemonstratorSource, Monitor, Robot, TickRecord};
 use super::pipeline::{MissionTask, run_mission};
 use super::report::{MissionReport, PlannerKind, Stage};
 use super::{MissionConfig, MissionError};
@@ -25,32 +27,6 @@ use super::{MissionConfig, MissionError};
 /// Demonstrations are slowed down to stay below this fraction of the joint velocity
 /// limits (see [`DemonstratorSource::limit_velocity`]).
 pub const DEMO_VELOCITY_FRACTION: f64 = 0.9;
-
-/// Simulated time moves only when the world steps: waiting steps it.
-#[derive(Clone, Debug)]
-pub struct SimPacer {
-    sim: Sim,
-}
-
-impl SimPacer {
-    /// A pacer on `sim`.
-    #[must_use]
-    pub fn new(sim: Sim) -> Self {
-        Self { sim }
-    }
-}
-
-impl Pacer for SimPacer {
-    type Error = SimError;
-
-    fn now(&self) -> Timestamp {
-        self.sim.now()
-    }
-
-    fn wait_until(&mut self, deadline: Timestamp) -> Result<(), SimError> {
-        self.sim.run_until(deadline)
-    }
-}
 
 /// One tick of the mission with the simulator's ground truth beside it.
 #[derive(Clone, Debug, PartialEq)]

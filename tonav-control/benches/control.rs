@@ -13,8 +13,8 @@ use criterion::Criterion;
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3};
 use tonav_control::{
     AamConfig, AamController, Footprint, ImpedanceController, ImpedanceGains, ImpedanceReference,
-    MitRanges, Obstacle, SafetyFilter, SafetyFilterConfig, SubgoalConfig, SubgoalExecutor,
-    VelocityReference, VelocityReferenceConfig,
+    MitRanges, Obstacle, SafetyCheck, SafetyFilter, SafetyFilterConfig, SubgoalConfig,
+    SubgoalExecutor, VelocityReference, VelocityReferenceConfig,
 };
 use tonav_core::{
     BaseTwist, CameraIntrinsics, JointLimits, JointState, JointVector, NavStep, TargetEstimate,
@@ -171,7 +171,7 @@ fn bench_aam(c: &mut Criterion) {
                 covariance: Matrix6::identity() * 1e-4,
                 last_measurement: Some(now),
             };
-            black_box(aam.step(now, Some(black_box(&est)), false))
+            black_box(aam.step(now, Some(black_box(&est)), SafetyCheck::Clear))
         })
     });
 }

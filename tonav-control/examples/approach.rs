@@ -6,8 +6,8 @@
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3};
 use tonav_control::{
-    AamConfig, AamController, AamMode, ControlError, Footprint, Obstacle, SafetyFilter,
-    SafetyFilterConfig, SafetyVerdict,
+    AamConfig, AamController, AamMode, ControlError, Footprint, Obstacle, SafetyCheck,
+    SafetyFilter, SafetyFilterConfig, SafetyVerdict,
 };
 use tonav_core::{CameraIntrinsics, TargetEstimate, TimeDelta, Timestamp};
 
@@ -43,7 +43,7 @@ fn main() -> Result<(), ControlError> {
         let base_from_drawer = world_from_base.inverse() * world_from_drawer;
         let drawer = Obstacle::cuboid(&base_from_drawer, drawer_half)?;
 
-        let out = aam.step(now, Some(&estimate), false);
+        let out = aam.step(now, Some(&estimate), SafetyCheck::Clear);
         let safe = filter.filter(&out.twist, dt, &[drawer]);
         if out.mode != mode {
             mode = out.mode;

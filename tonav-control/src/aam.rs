@@ -146,6 +146,30 @@ impl core::fmt::Display for SafeStopReason {
     }
 }
 
+/// Whether a safety constraint outside the controller holds on this step (the argument
+/// of [`AamController::step`]; a violation is a [`SafeStopReason::SafetyViolation`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub enum SafetyCheck {
+    /// Nothing outside the controller objects.
+    #[default]
+    Clear,
+    /// A constraint is violated: stop.
+    Violated,
+}
+
+impl SafetyCheck {
+    /// [`SafetyCheck::Violated`] if `violated`, else [`SafetyCheck::Clear`].
+    #[must_use]
+    pub const fn violated_if(violated: bool) -> Self {
+        if violated {
+            Self::Violated
+        } else {
+            Self::Clear
+        }
+    }
+}
+
 /// The controller's mode.
 ///
 /// `Align` (yaw only) → `Approach` once `|e_u| < align_exit_eu`; back to `Align` if
@@ -370,7 +394,7 @@ pub struct AamOutput {
 ///
 /// ```
 /// use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Matrix3};
-/// use tonav_control::{AamConfig, AamController, AamMode};
+/// use tonav_control::{AamConfig, AamController, AamMode, SafetyCheck};
 /// use tonav_core::{CameraIntrinsics, TargetEstimate, Timestamp};
 ///
 /// // Camera at the base origin looking forward: camera z = base x, camera x = base -y.
@@ -386,14 +410,14 @@ pub struct AamOutput {
 ///     covariance: Matrix6::identity() * 1e-4,
 ///     last_measurement: Some(now),
 /// };
-/// let out = aam.step(now, Some(&estimate), false);
+/// let out = aam.step(now, Some(&estimate), SafetyCheck::Clear);
 /// assert_eq!(out.mode, AamMode::Align);
 /// assert!(out.twist.yaw_rate_rad_s < 0.0); // turn right, towards the target
 /// assert_eq!(out.twist.vx_m_s, 0.0);
 /// // Without a fresh measurement the base stops:
 /// let later = Timestamp::from_nanos(2_000_000_000);
 /// let stale = TargetEstimate { stamp: later, ..estimate };
-/// assert!(matches!(aam.step(later, Some(&stale), false).mode, AamMode::SafeStop(_)));
+/// assert!(matches!(aam.step(later, Some(&stale), SafetyCheck::Clear).mode, AamMode::SafeStop(_)));
 /// # Ok::<(), tonav_control::ControlError>(())
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -541,15 +565,16 @@ impl AamController {
     }
 
     /// One control step at `now` with the filtered target (if any) and whether a safety
-    /// constraint is currently violated (for example: the safety filter stopped on the
-    /// previous tick, or a bumper or the base's own obstacle sensor fired).
+    /// constraint outside the controller is violated ([`SafetyCheck::Violated`], for
+    /// example: the safety filter stopped on the previous tick, or a bumper or the base's
+    /// own obstacle sensor fired).
     ///
     /// Never fails: every input problem becomes [`AamMode::SafeStop`] with its reason.
     pub fn step(
         &mut self,
         now: Timestamp,
         estimate: Option<&TargetEstimate>,
-        safety_violated: bool,
+        safety: SafetyCheck,
     ) -> AamOutput {
         let c = self.config;
         let dt = match self.last_now {
@@ -567,7 +592,7 @@ impl AamController {
             Ok(e) => e,
             Err(reason) => return self.stop(reason, None),
         };
-        if safety_violated {
+        if safety == SafetyCheck::Violated {
             return self.stop(SafeStopReason::SafetyViolation, Some(errors));
         }
         let (eu, ed) = (errors.e_u.abs(), errors.e_d_m.abs());
@@ -731,32 +756,48 @@ mod tests {
                 },
                 ..*est
             };
-            let out = aam.step(t, Some(&est), false);
+            let out = aam.step(t, Some(&est), SafetyCheck::Clear);
             assert_eq!(out.mode, AamMode::SafeStop(*reason));
             assert!(out.twist.is_zero());
         }
         assert_eq!(
-            aam.step(Timestamp::from_nanos(now.as_nanos() + 100), None, false)
-                .mode,
+            aam.step(
+                Timestamp::from_nanos(now.as_nanos() + 100),
+                None,
+                SafetyCheck::Clear
+            )
+            .mode,
             AamMode::SafeStop(SafeStopReason::NoEstimate)
         );
         let t = Timestamp::from_nanos(now.as_nanos() + 200);
         assert_eq!(
-            aam.step(t, Some(&estimate(t, Point3::new(0.0, 0.0, 1.0))), true)
-                .mode,
+            aam.step(
+                t,
+                Some(&estimate(t, Point3::new(0.0, 0.0, 1.0))),
+                SafetyCheck::Violated
+            )
+            .mode,
             AamMode::SafeStop(SafeStopReason::SafetyViolation)
         );
         // Recovery goes through Align.
         let t = Timestamp::from_nanos(now.as_nanos() + 300);
         assert_eq!(
-            aam.step(t, Some(&estimate(t, Point3::new(0.5, 0.0, 2.0))), false)
-                .mode,
+            aam.step(
+                t,
+                Some(&estimate(t, Point3::new(0.5, 0.0, 2.0))),
+                SafetyCheck::Clear
+            )
+            .mode,
             AamMode::Align
         );
         // Time going backwards stops.
         assert_eq!(
-            aam.step(now, Some(&estimate(now, Point3::new(0.0, 0.0, 1.0))), false)
-                .mode,
+            aam.step(
+                now,
+                Some(&estimate(now, Point3::new(0.0, 0.0, 1.0))),
+                SafetyCheck::Clear
+            )
+            .mode,
             AamMode::SafeStop(SafeStopReason::ClockNotMonotonic)
         );
     }
@@ -768,20 +809,23 @@ mod tests {
         let mut est = estimate(t0, Point3::new(0.0, 0.0, 1.0));
         est.covariance = Matrix6::identity() * 0.011; // trace 0.033 > 0.03
         assert_eq!(
-            aam.step(t0, Some(&est), false).mode,
+            aam.step(t0, Some(&est), SafetyCheck::Clear).mode,
             AamMode::SafeStop(SafeStopReason::Uncertain)
         );
         let t1 = Timestamp::from_nanos(1_010_000_000);
         est.stamp = t1;
         est.covariance = Matrix6::identity() * 0.009; // 0.027 < 0.03 but > 0.015
         assert_eq!(
-            aam.step(t1, Some(&est), false).mode,
+            aam.step(t1, Some(&est), SafetyCheck::Clear).mode,
             AamMode::SafeStop(SafeStopReason::Uncertain)
         );
         let t2 = Timestamp::from_nanos(1_020_000_000);
         est.stamp = t2;
         est.covariance = Matrix6::identity() * 0.004;
-        assert_eq!(aam.step(t2, Some(&est), false).mode, AamMode::Align);
+        assert_eq!(
+            aam.step(t2, Some(&est), SafetyCheck::Clear).mode,
+            AamMode::Align
+        );
     }
 
     #[test]

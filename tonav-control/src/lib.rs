@@ -17,7 +17,7 @@ mod velocity_reference;
 
 pub use aam::{
     AamConfig, AamController, AamErrors, AamMode, AamOutput, DEFAULT_STAND_OFF_M, PIPER_REACH_M,
-    REACH_FRACTION, SafeStopReason, stand_off_from_reach,
+    REACH_FRACTION, SafeStopReason, SafetyCheck, stand_off_from_reach,
 };
 pub use error::ControlError;
 pub use impedance::{

@@ -9,7 +9,8 @@ use core::f64::consts::PI;
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
 use tonav_control::{
-    AamConfig, AamController, AamMode, ControlError, SubgoalConfig, SubgoalExecutor, SubgoalStatus,
+    AamConfig, AamController, AamMode, ControlError, SafetyCheck, SubgoalConfig, SubgoalExecutor,
+    SubgoalStatus,
 };
 use tonav_core::{BaseTwist, CameraIntrinsics, NavStep, TargetEstimate, TimeDelta, Timestamp};
 
@@ -116,7 +117,7 @@ fn run_approach(
             covariance: Matrix6::identity() * 1e-4,
             last_measurement: Some(Timestamp::from_nanos(now.as_nanos() - 40_000_000)),
         };
-        let out = aam.step(now, Some(&est), false);
+        let out = aam.step(now, Some(&est), SafetyCheck::Clear);
         if out.mode != prev_mode {
             run.transitions += 1;
             if prev_mode == AamMode::Ready {

@@ -7,7 +7,7 @@
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3};
 use tonav_control::{
     AamConfig, AamController, ImpedanceController, ImpedanceGains, ImpedanceReference, MitRanges,
-    SubgoalConfig, SubgoalExecutor, VelocityReference, VelocityReferenceConfig,
+    SafetyCheck, SubgoalConfig, SubgoalExecutor, VelocityReference, VelocityReferenceConfig,
 };
 use tonav_core::{
     CameraIntrinsics, JointLimits, JointState, JointVector, NavStep, TargetEstimate, Timestamp,
@@ -80,7 +80,7 @@ fn control_rate_paths_do_not_allocate() {
                 covariance: Matrix6::identity() * if i % 50 == 0 { 1.0 } else { 1e-4 },
                 last_measurement: Some(now),
             };
-            last = Some(aam.step(now, Some(&est), false).mode);
+            last = Some(aam.step(now, Some(&est), SafetyCheck::Clear).mode);
         }
         last
     });

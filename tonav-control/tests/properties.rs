@@ -6,7 +6,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion
 use proptest::prelude::*;
 use tonav_control::{
     AamConfig, AamController, AamMode, ControlError, GapPolicy, ImpedanceController,
-    ImpedanceGains, ImpedanceMode, ImpedanceReference, MitRanges, SafeStopReason,
+    ImpedanceGains, ImpedanceMode, ImpedanceReference, MitRanges, SafeStopReason, SafetyCheck,
     VelocityReference, VelocityReferenceConfig,
 };
 use tonav_core::{
@@ -242,7 +242,7 @@ proptest! {
         for t in &ticks {
             now = now.saturating_add(TimeDelta::from_nanos(t.dt_ns));
             let est = estimate_at(now, t);
-            let out = ctl.step(now, t.present.then_some(&est), t.violated);
+            let out = ctl.step(now, t.present.then_some(&est), SafetyCheck::violated_if(t.violated));
             let tw = out.twist;
             prop_assert!(tw.is_finite());
             prop_assert_eq!(tw.vy_m_s, 0.0);
@@ -283,7 +283,7 @@ proptest! {
         for t in &history {
             now = now.saturating_add(TimeDelta::from_nanos(t.dt_ns.max(1)));
             let est = estimate_at(now, t);
-            ctl.step(now, t.present.then_some(&est), t.violated);
+            ctl.step(now, t.present.then_some(&est), SafetyCheck::violated_if(t.violated));
         }
         now = now.saturating_add(TimeDelta::from_millis(5));
         let mut est = TargetEstimate {
@@ -309,7 +309,7 @@ proptest! {
                 SafeStopReason::EstimateStale
             }
         };
-        let out = ctl.step(now, Some(&est), false);
+        let out = ctl.step(now, Some(&est), SafetyCheck::Clear);
         prop_assert_eq!(out.mode, AamMode::SafeStop(expected));
         prop_assert!(out.twist.is_zero());
     }

@@ -102,4 +102,12 @@ pub enum CoreError {
         /// The capacity.
         capacity: usize,
     },
+    /// A matrix that should be a rotation is not orthonormal with determinant +1.
+    #[error("not a rotation: |R^T R - I| = {orthonormality_error}, det R = {determinant}")]
+    NotARotation {
+        /// Largest entry of `|R^T R - I|`.
+        orthonormality_error: f64,
+        /// `det R`.
+        determinant: f64,
+    },
 }

@@ -1,6 +1,8 @@
 //! Rigid transforms, named `a_from_b` so that `p_a = a_from_b * p_b` reads right to left.
 
-use nalgebra::{Isometry3, RealField};
+use nalgebra::{Isometry3, Matrix3, RealField, Rotation3, Translation3, UnitQuaternion, Vector3};
+
+use crate::CoreError;
 
 /// A rigid SE(3) transform in metres and radians; by convention a value named
 /// `a_from_b` maps coordinates in frame `b` to coordinates in frame `a`.
@@ -61,6 +63,66 @@ impl<T: RealField + Copy> CameraMotion<T> {
         Self {
             current_from_previous: world_from_camera_now.inv_mul(&world_from_camera_before),
         }
+    }
+
+    /// The motion from a rotation matrix and a translation, m, as visual odometry or a
+    /// motion-capture system gives them: `p_current = rotation * p_previous + translation`.
+    ///
+    /// ```
+    /// use nalgebra::{Matrix3, Point3, Vector3};
+    /// use tonav_core::CameraMotion;
+    /// // Turned 90 degrees about the optical axis and moved 0.5 m along it.
+    /// let r = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    /// let m = CameraMotion::from_rotation_translation(&r, &Vector3::new(0.0, 0.0, 0.5))?;
+    /// let p = m.current_from_previous * Point3::new(1.0, 0.0, 2.0);
+    /// assert!((p - Point3::new(0.0, 1.0, 2.5)).norm() < 1e-12);
+    /// # Ok::<(), tonav_core::CoreError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// [`CoreError::NotFinite`] for a non-finite entry, [`CoreError::NotARotation`] if
+    /// `rotation` is not orthonormal with determinant +1 (to within 1e-6 in `f64`, 1e-4
+    /// in `f32`).
+    pub fn from_rotation_translation(
+        rotation: &Matrix3<T>,
+        translation: &Vector3<T>,
+    ) -> Result<Self, CoreError> {
+        let to_f64 = |x: T| nalgebra::try_convert::<T, f64>(x).unwrap_or(f64::NAN);
+        for (what, value) in rotation
+            .iter()
+            .map(|&x| ("rotation", x))
+            .chain(translation.iter().map(|&x| ("translation", x)))
+        {
+            let v = to_f64(value);
+            if !v.is_finite() {
+                return Err(CoreError::NotFinite { what, value: v });
+            }
+        }
+        let orthonormality_error = to_f64(
+            (rotation.transpose() * rotation - Matrix3::identity())
+                .abs()
+                .max(),
+        );
+        let determinant = to_f64(rotation.determinant());
+        let tolerance = if core::mem::size_of::<T>() >= 8 {
+            1e-6
+        } else {
+            1e-4
+        };
+        if orthonormality_error > tolerance || (determinant - 1.0).abs() > tolerance {
+            return Err(CoreError::NotARotation {
+                orthonormality_error,
+                determinant,
+            });
+        }
+        let rotation =
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*rotation));
+        Ok(Self {
+            current_from_previous: Isometry3::from_parts(
+                Translation3::from(*translation),
+                rotation,
+            ),
+        })
     }
 
     /// The motion of `self` followed by `next`: maps frame `k-1` coordinates to frame `k+1`.

@@ -185,6 +185,31 @@ proptest! {
         let expected = (b * extr).inverse() * world;
         prop_assert!((m.current_from_previous * p_prev - expected).norm() < 1e-9);
     }
+
+    #[test]
+    fn camera_motion_from_a_rotation_matrix_is_that_motion(a in pose(), s in 1.001..2.0f64) {
+        let r = a.rotation.to_rotation_matrix().into_inner();
+        let t = a.translation.vector;
+        let m = CameraMotion::from_rotation_translation(&r, &t).unwrap();
+        let p = Point3::new(0.3, -1.2, 2.5);
+        prop_assert!((m.current_from_previous * p - (r * p + t)).norm() < 1e-9);
+        // A scaled or reflected matrix is not a rotation.
+        let scaled = matches!(
+            CameraMotion::from_rotation_translation(&(r * s), &t),
+            Err(CoreError::NotARotation { .. })
+        );
+        let reflected = matches!(
+            CameraMotion::from_rotation_translation(&(-r), &t),
+            Err(CoreError::NotARotation { .. })
+        );
+        let mut bad = t;
+        bad.x = f64::NAN;
+        let nan = matches!(
+            CameraMotion::from_rotation_translation(&r, &bad),
+            Err(CoreError::NotFinite { .. })
+        );
+        prop_assert!(scaled && reflected && nan);
+    }
 }
 
 #[test]

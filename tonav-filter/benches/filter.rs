@@ -96,14 +96,14 @@ impl<T: RealField + Copy, const N: usize> Ours<T, N> {
         }
         .with_delay_mode(mode);
         let now = Timestamp::from_millis(10).unwrap();
-        let mut kf = EgoMotionKf::new(config, now).unwrap();
+        let mut kf = EgoMotionKf::with_capacities(config, now).unwrap();
         let first = PointObservation::isotropic(
             now,
             Point3::new(0.2, -0.1, 3.0).cast::<T>(),
             nalgebra::convert(1.0),
         )
         .unwrap();
-        kf.update(&first).unwrap();
+        assert!(kf.update(&first).unwrap().is_fused());
         let mut me = Self {
             kf,
             now,
@@ -147,7 +147,7 @@ impl<T: RealField + Copy, const N: usize> Ours<T, N> {
             point_m: black_box(point).cast::<T>(),
             covariance_m2: Matrix3::from_diagonal_element(nalgebra::convert(R_STD * R_STD)),
         };
-        black_box(self.kf.update(&obs).unwrap());
+        let _ = black_box(self.kf.update(&obs).unwrap());
     }
 }
 

@@ -120,7 +120,7 @@ pub(crate) fn simulate(
     for run in 0..runs {
         let mut rng = Rng::new(seed + run as u64);
         let start = Timestamp::from_nanos(1_000_000_000);
-        let mut kf: EgoMotionKf<f64, 128, 16> = EgoMotionKf::new(config, start)?;
+        let mut kf: EgoMotionKf<f64, 128, 16> = EgoMotionKf::with_capacities(config, start)?;
         // World = the first camera frame (x right, y down, z forward).
         let mut world_from_camera = Isometry3::<f64>::identity();
         let mut target_p = Vector3::new(0.3 * rng.normal(), 0.1 * rng.normal(), 4.0);

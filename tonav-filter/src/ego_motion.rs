@@ -244,13 +244,29 @@ pub struct EgoMotionKf<T: RealField + Copy = f64, const N: usize = 128, const M:
     last_update_at: Option<Timestamp>,
 }
 
+impl<T: RealField + Copy> EgoMotionKf<T> {
+    /// An estimator with no target, whose clock starts at `start`, with the default
+    /// capacities: 128 control ticks of history (0.58 s at 220 Hz) and 8 observations
+    /// kept for replay. `EgoMotionKf::new(config, start)` needs no type annotation; for
+    /// other capacities use [`EgoMotionKf::with_capacities`].
+    ///
+    /// # Errors
+    /// The errors of [`FilterConfig::validate`].
+    pub fn new(config: FilterConfig<T>, start: Timestamp) -> Result<Self, FilterError> {
+        Self::with_capacities(config, start)
+    }
+}
+
 impl<T: RealField + Copy, const N: usize, const M: usize> EgoMotionKf<T, N, M> {
-    /// An estimator with no target, whose clock starts at `start`.
+    /// An estimator with no target, whose clock starts at `start`, keeping `N` control
+    /// ticks of history (the longest measurement delay it can fuse is `N - 2` control
+    /// periods) and `M` observations for [`DelayMode::Replay`]:
+    /// `EgoMotionKf::<f64, 256, 8>::with_capacities(config, start)`.
     ///
     /// # Errors
     /// [`FilterError::CapacityTooSmall`] if `N < 2` (or `M < 1` with
     /// [`DelayMode::Replay`]); the errors of [`FilterConfig::validate`].
-    pub fn new(config: FilterConfig<T>, start: Timestamp) -> Result<Self, FilterError> {
+    pub fn with_capacities(config: FilterConfig<T>, start: Timestamp) -> Result<Self, FilterError> {
         if N < 2 {
             return Err(FilterError::CapacityTooSmall {
                 what: "tick history N",
@@ -289,13 +305,13 @@ impl<T: RealField + Copy, const N: usize, const M: usize> EgoMotionKf<T, N, M> {
     /// history starts empty there).
     ///
     /// # Errors
-    /// As [`EgoMotionKf::new`]; [`FilterError::NotFinite`], [`FilterError::NotSymmetric`]
+    /// As [`EgoMotionKf::with_capacities`]; [`FilterError::NotFinite`], [`FilterError::NotSymmetric`]
     /// or [`FilterError::NotPositiveDefinite`] for a bad snapshot.
     pub fn from_snapshot(
         config: FilterConfig<T>,
         snapshot: &EstimatorSnapshot<T>,
     ) -> Result<Self, FilterError> {
-        let mut filter = Self::new(config, snapshot.stamp)?;
+        let mut filter = Self::with_capacities(config, snapshot.stamp)?;
         for value in snapshot
             .position_m
             .coords

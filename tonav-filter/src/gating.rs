@@ -8,6 +8,7 @@ use crate::FilterError;
 /// `S`; for a consistent filter it follows a chi-square law with 3 degrees of freedom.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[must_use = "a rejected measurement was not fused: check the outcome"]
 pub enum GateOutcome<T> {
     /// The measurement was fused; `nis` is its normalised innovation squared.
     Accepted {

@@ -25,7 +25,7 @@ fn config_errors_name_the_field() {
         ..FilterConfig::default()
     };
     assert!(matches!(
-        EgoMotionKf::<f64, 8, 2>::new(bad, t(0)),
+        EgoMotionKf::<f64, 8, 2>::with_capacities(bad, t(0)),
         Err(FilterError::OutOfRange {
             what: "accel_psd_m2_s3",
             ..
@@ -36,7 +36,7 @@ fn config_errors_name_the_field() {
         ..FilterConfig::default()
     };
     assert!(matches!(
-        EgoMotionKf::<f64, 8, 2>::new(bad, t(0)),
+        EgoMotionKf::<f64, 8, 2>::with_capacities(bad, t(0)),
         Err(FilterError::NotFinite {
             what: "initial_velocity_std_m_s",
             ..
@@ -47,30 +47,30 @@ fn config_errors_name_the_field() {
         ..FilterConfig::default()
     };
     assert!(matches!(
-        EgoMotionKf::<f64, 8, 2>::new(bad, t(0)),
+        EgoMotionKf::<f64, 8, 2>::with_capacities(bad, t(0)),
         Err(FilterError::OutOfRange {
             what: "gate probability",
             ..
         })
     ));
     assert!(matches!(
-        EgoMotionKf::<f64, 1, 2>::new(FilterConfig::default(), t(0)),
+        EgoMotionKf::<f64, 1, 2>::with_capacities(FilterConfig::default(), t(0)),
         Err(FilterError::CapacityTooSmall { .. })
     ));
     let replay = FilterConfig::default().with_delay_mode(DelayMode::Replay);
     assert!(matches!(
-        EgoMotionKf::<f64, 8, 0>::new(replay, t(0)),
+        EgoMotionKf::<f64, 8, 0>::with_capacities(replay, t(0)),
         Err(FilterError::CapacityTooSmall { .. })
     ));
     // The default gate is the 0.999 quantile of chi-square(3).
-    let kf = EgoMotionKf::<f64, 8, 2>::new(FilterConfig::default(), t(0)).unwrap();
+    let kf = EgoMotionKf::<f64, 8, 2>::with_capacities(FilterConfig::default(), t(0)).unwrap();
     assert!((kf.gate_threshold().unwrap() - 16.266_236_196_238_13).abs() < 1e-9);
 }
 
 #[test]
 fn health_follows_age_and_covariance() {
     let config = FilterConfig::<f64>::default();
-    let mut kf: EgoMotionKf<f64, 32, 4> = EgoMotionKf::new(config, t(1000)).unwrap();
+    let mut kf: EgoMotionKf<f64, 32, 4> = EgoMotionKf::with_capacities(config, t(1000)).unwrap();
     assert!(!kf.is_reliable(t(1000)));
     assert!(!kf.health(t(1000)).has_target);
     // A precise first fix: reliable at once.
@@ -84,9 +84,9 @@ fn health_follows_age_and_covariance() {
     assert_eq!(h.measurement_age, Some(TimeDelta::from_millis(200)));
     assert!((h.position_trace_m2.unwrap() - 3e-4).abs() < 1e-12);
     // A vague first fix: too uncertain (trace 0.03 m^2 is the default limit).
-    let mut vague: EgoMotionKf<f64, 32, 4> = EgoMotionKf::new(config, t(1000)).unwrap();
+    let mut vague: EgoMotionKf<f64, 32, 4> = EgoMotionKf::with_capacities(config, t(1000)).unwrap();
     let obs = PointObservation::isotropic(t(1000), Point3::new(0.0, 0.0, 2.0), 0.2).unwrap();
-    vague.update(&obs).unwrap();
+    assert!(vague.update(&obs).unwrap().is_fused());
     assert!(!vague.is_reliable(t(1000)));
     // Forgetting the target makes it unreliable again.
     kf.clear_target();
@@ -96,11 +96,16 @@ fn health_follows_age_and_covariance() {
 #[test]
 fn projection_helpers_use_the_filtered_position() {
     let k = CameraIntrinsics::new(600.0, 610.0, 320.0, 240.0, 640, 480).unwrap();
-    let mut kf: EgoMotionKf<f64, 8, 2> = EgoMotionKf::new(FilterConfig::default(), t(0)).unwrap();
+    let mut kf: EgoMotionKf<f64, 8, 2> =
+        EgoMotionKf::with_capacities(FilterConfig::default(), t(0)).unwrap();
     assert_eq!(kf.projected_pixel(&k), None);
     let p = Point3::new(0.2, -0.1, 2.5);
-    kf.update(&PointObservation::isotropic(t(0), p, 0.01).unwrap())
-        .unwrap();
+    assert!(
+        kf.update(&PointObservation::isotropic(t(0), p, 0.01).unwrap())
+            .unwrap()
+            .is_fused()
+    );
+
     assert_eq!(kf.depth_m(), Some(2.5));
     assert_eq!(kf.projected_pixel(&k), k.project(&p));
     let uv = kf.projected_pixel(&k).unwrap();
@@ -113,10 +118,15 @@ fn projection_helpers_use_the_filtered_position() {
 
 #[test]
 fn snapshot_restores_the_estimate() {
-    let mut kf: EgoMotionKf<f64, 8, 2> = EgoMotionKf::new(FilterConfig::default(), t(0)).unwrap();
+    let mut kf: EgoMotionKf<f64, 8, 2> =
+        EgoMotionKf::with_capacities(FilterConfig::default(), t(0)).unwrap();
     assert!(kf.snapshot().is_none());
-    kf.update(&PointObservation::isotropic(t(0), Point3::new(0.1, 0.0, 2.0), 0.02).unwrap())
-        .unwrap();
+    assert!(
+        kf.update(&PointObservation::isotropic(t(0), Point3::new(0.1, 0.0, 2.0), 0.02).unwrap())
+            .unwrap()
+            .is_fused()
+    );
+
     kf.predict(t(5), &CameraMotion::identity()).unwrap();
     let snap = kf.snapshot().unwrap();
     for mode in [DelayMode::Exact, DelayMode::Replay] {
@@ -148,9 +158,14 @@ fn snapshot_restores_the_estimate() {
 #[cfg(feature = "serde")]
 #[test]
 fn snapshot_and_config_round_trip_through_json() {
-    let mut kf: EgoMotionKf<f64, 8, 2> = EgoMotionKf::new(FilterConfig::default(), t(0)).unwrap();
-    kf.update(&PointObservation::isotropic(t(0), Point3::new(0.1, 0.0, 2.0), 0.02).unwrap())
-        .unwrap();
+    let mut kf: EgoMotionKf<f64, 8, 2> =
+        EgoMotionKf::with_capacities(FilterConfig::default(), t(0)).unwrap();
+    assert!(
+        kf.update(&PointObservation::isotropic(t(0), Point3::new(0.1, 0.0, 2.0), 0.02).unwrap())
+            .unwrap()
+            .is_fused()
+    );
+
     let snap = kf.snapshot().unwrap();
     let json = serde_json::to_string(&snap).unwrap();
     let back: EstimatorSnapshot<f64> = serde_json::from_str(&json).unwrap();
@@ -188,7 +203,8 @@ fn mask_observation_covariance_follows_the_back_projection() {
 
 #[test]
 fn predict_rejects_time_that_does_not_advance() {
-    let mut kf: EgoMotionKf<f64, 8, 2> = EgoMotionKf::new(FilterConfig::default(), t(10)).unwrap();
+    let mut kf: EgoMotionKf<f64, 8, 2> =
+        EgoMotionKf::with_capacities(FilterConfig::default(), t(10)).unwrap();
     assert!(matches!(
         kf.predict(t(10), &CameraMotion::identity()),
         Err(FilterError::TimeNotIncreasing { .. })
@@ -202,7 +218,8 @@ fn predict_rejects_time_that_does_not_advance() {
 
 #[test]
 fn observation_older_than_the_history_is_too_old() {
-    let mut kf: EgoMotionKf<f64, 4, 2> = EgoMotionKf::new(FilterConfig::default(), t(0)).unwrap();
+    let mut kf: EgoMotionKf<f64, 4, 2> =
+        EgoMotionKf::with_capacities(FilterConfig::default(), t(0)).unwrap();
     for n in 1..=10 {
         kf.predict(t(n * 5), &CameraMotion::identity()).unwrap();
     }
@@ -239,14 +256,19 @@ fn paper_transform_mode_lags_by_velocity_times_delay() {
             ..FilterConfig::default()
         }
         .with_delay_mode(mode);
-        let mut kf: EgoMotionKf<f64, 64, 8> = EgoMotionKf::new(config, t(0)).unwrap();
+        let mut kf: EgoMotionKf<f64, 64, 8> = EgoMotionKf::with_capacities(config, t(0)).unwrap();
         for n in 1..=2000u64 {
             kf.predict(t(n * 5), &CameraMotion::identity()).unwrap();
             if n % 6 == 0 && n > delay_ticks {
                 let capture_ms = (n - delay_ticks) * 5;
                 let at_capture = Point3::from(v * (capture_ms as f64 * 1e-3));
-                kf.update(&PointObservation::isotropic(t(capture_ms), at_capture, 0.005).unwrap())
-                    .unwrap();
+                assert!(
+                    kf.update(
+                        &PointObservation::isotropic(t(capture_ms), at_capture, 0.005).unwrap()
+                    )
+                    .unwrap()
+                    .is_fused()
+                );
             }
         }
         let truth = v * 10.0;
@@ -262,7 +284,8 @@ fn paper_transform_mode_lags_by_velocity_times_delay() {
 
 #[test]
 fn f32_filter_tracks_a_moving_camera() {
-    let mut kf: EgoMotionKf<f32, 64, 8> = EgoMotionKf::new(FilterConfig::default(), t(0)).unwrap();
+    let mut kf: EgoMotionKf<f32, 64, 8> =
+        EgoMotionKf::with_capacities(FilterConfig::default(), t(0)).unwrap();
     let step = Isometry3::from_parts(
         Translation3::new(0.0, 0.0, -0.002),
         UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.003, 0.0)),
@@ -300,8 +323,8 @@ fn replay_refuses_captures_it_could_not_replay_exactly() {
         ..FilterConfig::default()
     }
     .with_delay_mode(DelayMode::Replay);
-    let mut small: EgoMotionKf<f64, 64, 2> = EgoMotionKf::new(config, t(0)).unwrap();
-    let mut large: EgoMotionKf<f64, 64, 8> = EgoMotionKf::new(config, t(0)).unwrap();
+    let mut small: EgoMotionKf<f64, 64, 2> = EgoMotionKf::with_capacities(config, t(0)).unwrap();
+    let mut large: EgoMotionKf<f64, 64, 8> = EgoMotionKf::with_capacities(config, t(0)).unwrap();
     let obs = |ms: u64| {
         PointObservation::isotropic(t(ms), Point3::new(0.01 * ms as f64, 0.0, 2.0), 0.01).unwrap()
     };
@@ -309,8 +332,8 @@ fn replay_refuses_captures_it_could_not_replay_exactly() {
         small.predict(t(n * 5), &CameraMotion::identity()).unwrap();
         large.predict(t(n * 5), &CameraMotion::identity()).unwrap();
         if n % 10 == 0 {
-            small.update(&obs(n * 5)).unwrap();
-            large.update(&obs(n * 5)).unwrap();
+            assert!(small.update(&obs(n * 5)).unwrap().is_fused());
+            assert!(large.update(&obs(n * 5)).unwrap().is_fused());
         }
     }
     // Four fused (50..200 ms), two kept: the one at 100 ms was dropped last, so replays

@@ -32,7 +32,7 @@ fn run_mode<T: nalgebra::RealField + Copy>(mode: DelayMode, tol: f64) {
     }
     .with_delay_mode(mode);
     let mut now = Timestamp::from_millis(10).unwrap();
-    let mut kf: EgoMotionKf<T, 16, 4> = EgoMotionKf::new(config, now).unwrap();
+    let mut kf: EgoMotionKf<T, 16, 4> = EgoMotionKf::with_capacities(config, now).unwrap();
     let z0 = vec3(&data["z0"]).map(nalgebra::convert::<f64, T>);
     let r0 = mat3(&data["R0"]).map(nalgebra::convert::<f64, T>);
     let first = PointObservation::new(now, Point3::from(z0), r0).unwrap();

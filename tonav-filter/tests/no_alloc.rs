@@ -15,7 +15,7 @@ fn workout(mode: DelayMode) -> f64 {
     let k = CameraIntrinsics::new(600.0, 600.0, 320.0, 240.0, 640, 480).unwrap();
     let config = FilterConfig::default().with_delay_mode(mode);
     let start = Timestamp::from_millis(1).unwrap();
-    let mut kf: EgoMotionKf<f64, 64, 8> = EgoMotionKf::new(config, start).unwrap();
+    let mut kf: EgoMotionKf<f64, 64, 8> = EgoMotionKf::with_capacities(config, start).unwrap();
     let step = CameraMotion {
         current_from_previous: Isometry3::from_parts(
             Translation3::new(0.001, 0.0, -0.002),

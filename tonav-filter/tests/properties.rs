@@ -112,7 +112,7 @@ proptest! {
     ) {
         let mode = MODES[mode_index];
         let mut kf: EgoMotionKf<f64, 24, 4> =
-            EgoMotionKf::new(config(mode, 0.5, true), Timestamp::from_nanos(START_NS)).unwrap();
+            EgoMotionKf::with_capacities(config(mode, 0.5, true), Timestamp::from_nanos(START_NS)).unwrap();
         for (n, event) in events(&spec, false).iter().enumerate() {
             if bad_at.contains(&n) {
                 for bad in bad_inputs(kf.now(), kf.oldest_usable_capture(), kf.position()) {
@@ -139,7 +139,7 @@ proptest! {
     fn zero_delay_modes_agree(spec in scenario(0, 2, 50), accel_psd in 0.0..2.0f64) {
         let evs = events(&spec, true);
         let mut filters = MODES.map(|m| {
-            EgoMotionKf::<f64, 64, 64>::new(config(m, accel_psd, false), Timestamp::from_nanos(START_NS)).unwrap()
+            EgoMotionKf::<f64, 64, 64>::with_capacities(config(m, accel_psd, false), Timestamp::from_nanos(START_NS)).unwrap()
         });
         for event in &evs {
             for kf in &mut filters {
@@ -158,9 +158,9 @@ proptest! {
     fn exact_equals_replay_without_process_noise(spec in scenario(20, 3, 60)) {
         let evs = events(&spec, false);
         let mut exact: EgoMotionKf<f64, 64, 64> =
-            EgoMotionKf::new(config(DelayMode::Exact, 0.0, false), Timestamp::from_nanos(START_NS)).unwrap();
+            EgoMotionKf::with_capacities(config(DelayMode::Exact, 0.0, false), Timestamp::from_nanos(START_NS)).unwrap();
         let mut replay: EgoMotionKf<f64, 64, 64> =
-            EgoMotionKf::new(config(DelayMode::Replay, 0.0, false), Timestamp::from_nanos(START_NS)).unwrap();
+            EgoMotionKf::with_capacities(config(DelayMode::Replay, 0.0, false), Timestamp::from_nanos(START_NS)).unwrap();
         for event in &evs {
             let a = apply(&mut exact, event).unwrap();
             let b = apply(&mut replay, event).unwrap();
@@ -179,9 +179,9 @@ proptest! {
     ) {
         let evs = one_in_flight(&events(&spec, false));
         let mut exact: EgoMotionKf<f64, 64, 64> =
-            EgoMotionKf::new(config(DelayMode::Exact, accel_psd, false), Timestamp::from_nanos(START_NS)).unwrap();
+            EgoMotionKf::with_capacities(config(DelayMode::Exact, accel_psd, false), Timestamp::from_nanos(START_NS)).unwrap();
         let mut replay: EgoMotionKf<f64, 64, 64> =
-            EgoMotionKf::new(config(DelayMode::Replay, accel_psd, false), Timestamp::from_nanos(START_NS)).unwrap();
+            EgoMotionKf::with_capacities(config(DelayMode::Replay, accel_psd, false), Timestamp::from_nanos(START_NS)).unwrap();
         for event in &evs {
             apply(&mut exact, event).unwrap();
             apply(&mut replay, event).unwrap();
@@ -200,9 +200,9 @@ proptest! {
     fn exact_is_close_to_replay_with_process_noise(spec in scenario(10, 6, 60), accel_psd in 0.01..2.0f64) {
         let evs = events(&spec, true);
         let mut exact: EgoMotionKf<f64, 64, 64> =
-            EgoMotionKf::new(config(DelayMode::Exact, accel_psd, false), Timestamp::from_nanos(START_NS)).unwrap();
+            EgoMotionKf::with_capacities(config(DelayMode::Exact, accel_psd, false), Timestamp::from_nanos(START_NS)).unwrap();
         let mut replay: EgoMotionKf<f64, 64, 64> =
-            EgoMotionKf::new(config(DelayMode::Replay, accel_psd, false), Timestamp::from_nanos(START_NS)).unwrap();
+            EgoMotionKf::with_capacities(config(DelayMode::Replay, accel_psd, false), Timestamp::from_nanos(START_NS)).unwrap();
         let mut worst = (0.0f64, 0.0f64, 0.0f64);
         for event in &evs {
             apply(&mut exact, event).unwrap();
@@ -227,7 +227,7 @@ proptest! {
         let mut updates: Vec<Event> = evs.iter().copied().filter(|e| matches!(e, Event::Update(..))).collect();
         let run = |order: &[Event]| {
             let mut kf: EgoMotionKf<f64, 64, 64> =
-                EgoMotionKf::new(config(DelayMode::Replay, accel_psd, false), Timestamp::from_nanos(START_NS)).unwrap();
+                EgoMotionKf::with_capacities(config(DelayMode::Replay, accel_psd, false), Timestamp::from_nanos(START_NS)).unwrap();
             for e in predicts.iter().chain(order) {
                 apply(&mut kf, e).unwrap();
             }

@@ -160,9 +160,83 @@ impl Clock for MonotonicClock {
     }
 }
 
+/// How the control loop's time passes: on hardware it sleeps until the deadline; in the
+/// simulator it steps the world to it.
+pub trait Pacer: Clock {
+    /// The error of waiting.
+    type Error: crate::Error;
+
+    /// Returns once the time ([`Clock::now`]) is at least `deadline`.
+    ///
+    /// # Errors
+    /// Whatever prevents time from passing (a broken simulation).
+    fn wait_until(&mut self, deadline: Timestamp) -> Result<(), <Self as Pacer>::Error>;
+}
+
+/// A manual clock paces by jumping to the deadline: time passes only when the loop
+/// waits, as in a test or a lock-step simulation.
+impl Pacer for ManualClock {
+    type Error = core::convert::Infallible;
+
+    fn wait_until(&mut self, deadline: Timestamp) -> Result<(), core::convert::Infallible> {
+        if deadline > Clock::now(self) {
+            self.set(deadline);
+        }
+        Ok(())
+    }
+}
+
+/// The pacer of real hardware: the operating system's monotonic clock and `sleep`.
+#[derive(Clone, Copy, Debug, Default)]
+#[cfg(feature = "std")]
+pub struct WallClockPacer {
+    clock: MonotonicClock,
+}
+
+#[cfg(feature = "std")]
+impl WallClockPacer {
+    /// A pacer on `clock` (the devices' clock).
+    #[must_use]
+    pub fn new(clock: MonotonicClock) -> Self {
+        Self { clock }
+    }
+}
+
+#[cfg(feature = "std")]
+impl Clock for WallClockPacer {
+    fn now(&self) -> Timestamp {
+        self.clock.now()
+    }
+}
+
+#[cfg(feature = "std")]
+impl Pacer for WallClockPacer {
+    type Error = core::convert::Infallible;
+
+    fn wait_until(&mut self, deadline: Timestamp) -> Result<(), core::convert::Infallible> {
+        let now = self.now();
+        if let Some(d) = deadline.checked_since(now).filter(|d| d.is_positive()) {
+            std::thread::sleep(core::time::Duration::from_nanos(
+                u64::try_from(d.as_nanos()).unwrap_or(0),
+            ));
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_manual_clock_paces_by_jumping_to_the_deadline() {
+        let mut c = ManualClock::new(Timestamp::from_nanos(100));
+        c.wait_until(Timestamp::from_nanos(250)).unwrap();
+        assert_eq!(c.now().as_nanos(), 250);
+        // A deadline already passed does not move time back.
+        c.wait_until(Timestamp::from_nanos(200)).unwrap();
+        assert_eq!(c.now().as_nanos(), 250);
+    }
 
     #[test]
     fn manual_clock_is_monotonic_and_saturates() {

@@ -28,8 +28,9 @@ pub use arm::Arm;
 pub use base::{MobileBase, Odometry};
 pub use camera::{RgbdCamera, RgbdFrame};
 #[cfg(feature = "std")]
-pub use clock::MonotonicClock;
-pub use clock::{Clock, ManualClock};
+pub use clock::{Clock, ManualClock, Pacer};
+#[cfg(feature = "std")]
+pub use clock::{MonotonicClock, WallClockPacer};
 pub use error::{Error, ErrorKind, ErrorType};
 pub use gripper::{Gripper, GripperCommand, GripperState};
 #[cfg(feature = "std")]

@@ -60,6 +60,7 @@ mod demo;
 mod devices;
 mod error;
 mod objects;
+mod pacer;
 pub mod perturb;
 mod rng;
 pub mod scenario;
@@ -73,6 +74,7 @@ pub use demo::{CONTROL_RATE_HZ, replay_demonstration};
 pub use devices::{SimArm, SimBase, SimCamera};
 pub use error::SimError;
 pub use objects::TaskStatus;
+pub use pacer::SimPacer;
 pub use scenario::{
     FaultConfig, LatencyDistribution, ManipulationConfig, PlanarPose, Scenario, TaskKind, Waypoint,
 };
