@@ -202,6 +202,23 @@ fn observation_blackout_during_the_approach_is_a_measurement_timeout_safe_stop()
     assert!(r.navigation_success);
 }
 
+/// The default configuration file as the 0.1 `tonav config --print-default` wrote it
+/// (before the mission sections embedded the crates' own configurations): it still
+/// reads, and today's default writes the same text.
+#[test]
+fn a_configuration_file_written_by_0_1_reads_and_is_written_the_same() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/mission_config_written_by_0.1.toml"
+    );
+    let old = std::fs::read_to_string(path).unwrap();
+    assert_eq!(
+        MissionConfig::from_path(path).unwrap(),
+        MissionConfig::default()
+    );
+    assert_eq!(MissionConfig::default().to_toml_string().unwrap(), old);
+}
+
 #[test]
 fn configuration_round_trips_and_bad_fields_are_named() {
     let c = MissionConfig::default();

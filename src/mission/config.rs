@@ -225,105 +225,10 @@ impl FilterSettings {
     }
 }
 
-/// Sub-goal execution ([`SubgoalConfig`]); times in s.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SubgoalSettings {
-    /// `SubgoalConfig::max_speed_m_s`, m/s.
-    pub max_speed_m_s: f64,
-    /// `SubgoalConfig::max_yaw_rate_rad_s`, rad/s.
-    pub max_yaw_rate_rad_s: f64,
-    /// `SubgoalConfig::max_accel_m_s2`, m/s².
-    pub max_accel_m_s2: f64,
-    /// `SubgoalConfig::max_yaw_accel_rad_s2`, rad/s².
-    pub max_yaw_accel_rad_s2: f64,
-    /// `SubgoalConfig::distance_gain_1_s`, 1/s.
-    pub distance_gain_1_s: f64,
-    /// `SubgoalConfig::yaw_gain_1_s`, 1/s.
-    pub yaw_gain_1_s: f64,
-    /// `SubgoalConfig::distance_tolerance_m`, m.
-    pub distance_tolerance_m: f64,
-    /// `SubgoalConfig::angle_tolerance_rad`, rad.
-    pub angle_tolerance_rad: f64,
-    /// `SubgoalConfig::max_forward_m`, m.
-    pub max_forward_m: f64,
-    /// `SubgoalConfig::max_turn_rad`, rad.
-    pub max_turn_rad: f64,
-    /// `SubgoalConfig::timeout_factor`, dimensionless.
-    pub timeout_factor: f64,
-    /// `SubgoalConfig::timeout_slack_s`, s.
-    pub timeout_slack_s: f64,
-    /// `SubgoalConfig::blocked_window`, s.
-    pub blocked_window_s: f64,
-    /// `SubgoalConfig::blocked_min_progress_m`, m.
-    pub blocked_min_progress_m: f64,
-    /// `SubgoalConfig::blocked_min_progress_rad`, rad.
-    pub blocked_min_progress_rad: f64,
-    /// `SubgoalConfig::stop_speed`, m/s (and rad/s for the yaw rate).
-    pub stop_speed: f64,
-    /// `SubgoalConfig::stop_timeout`, s.
-    pub stop_timeout_s: f64,
-    /// `SubgoalConfig::max_step_s`, s.
-    pub max_step_s: f64,
-}
-
-impl Default for SubgoalSettings {
-    fn default() -> Self {
-        let c = SubgoalConfig::default();
-        Self {
-            max_speed_m_s: c.max_speed_m_s,
-            max_yaw_rate_rad_s: c.max_yaw_rate_rad_s,
-            max_accel_m_s2: c.max_accel_m_s2,
-            max_yaw_accel_rad_s2: c.max_yaw_accel_rad_s2,
-            distance_gain_1_s: c.distance_gain_1_s,
-            yaw_gain_1_s: c.yaw_gain_1_s,
-            distance_tolerance_m: c.distance_tolerance_m,
-            angle_tolerance_rad: c.angle_tolerance_rad,
-            max_forward_m: c.max_forward_m,
-            max_turn_rad: c.max_turn_rad,
-            timeout_factor: c.timeout_factor,
-            timeout_slack_s: c.timeout_slack.as_secs_f64(),
-            blocked_window_s: c.blocked_window.as_secs_f64(),
-            blocked_min_progress_m: c.blocked_min_progress_m,
-            blocked_min_progress_rad: c.blocked_min_progress_rad,
-            stop_speed: c.stop_speed,
-            stop_timeout_s: c.stop_timeout.as_secs_f64(),
-            max_step_s: c.max_step.as_secs_f64(),
-        }
-    }
-}
-
-impl SubgoalSettings {
-    /// The executor configuration.
-    ///
-    /// # Errors
-    /// [`MissionError::Config`] naming the bad `subgoal.*` field.
-    pub fn to_config(&self) -> Result<SubgoalConfig, MissionError> {
-        let c = SubgoalConfig {
-            max_speed_m_s: self.max_speed_m_s,
-            max_yaw_rate_rad_s: self.max_yaw_rate_rad_s,
-            max_accel_m_s2: self.max_accel_m_s2,
-            max_yaw_accel_rad_s2: self.max_yaw_accel_rad_s2,
-            distance_gain_1_s: self.distance_gain_1_s,
-            yaw_gain_1_s: self.yaw_gain_1_s,
-            distance_tolerance_m: self.distance_tolerance_m,
-            angle_tolerance_rad: self.angle_tolerance_rad,
-            max_forward_m: self.max_forward_m,
-            max_turn_rad: self.max_turn_rad,
-            timeout_factor: self.timeout_factor,
-            timeout_slack: secs("subgoal.timeout_slack_s", self.timeout_slack_s)?,
-            blocked_window: secs("subgoal.blocked_window_s", self.blocked_window_s)?,
-            blocked_min_progress_m: self.blocked_min_progress_m,
-            blocked_min_progress_rad: self.blocked_min_progress_rad,
-            stop_speed: self.stop_speed,
-            stop_timeout: secs("subgoal.stop_timeout_s", self.stop_timeout_s)?,
-            max_step: secs("subgoal.max_step_s", self.max_step_s)?,
-        };
-        c.validate()
-            .map_err(|e| MissionError::config("subgoal", e.to_string()))?;
-        Ok(c)
-    }
-}
+/// Sub-goal execution: the `[subgoal]` section is the executor's own [`SubgoalConfig`]
+/// (its defaults, its validation; durations in seconds, `timeout_slack_s`,
+/// `blocked_window_s`, `stop_timeout_s`, `max_step_s`).
+pub type SubgoalSettings = SubgoalConfig;
 
 /// The approach ([`AamConfig`], times in s) and its mission-level limits.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -792,7 +697,9 @@ impl MissionConfig {
         non_negative("perception.obstacle_radius_m", p.obstacle_radius_m)?;
         self.filter.to_config()?;
         self.check_filter_history()?;
-        self.subgoal.to_config()?;
+        self.subgoal
+            .validate()
+            .map_err(|e| MissionError::config("subgoal", e.to_string()))?;
         self.approach.to_config(None)?;
         self.safety.to_config()?;
         self.manipulation.gains()?;

@@ -337,7 +337,7 @@ where
 
     /// Runs the plan's steps up to `Approach`.
     fn subgoals(&mut self, plan: &[NavStep]) -> Result<Result<(), Stop>, MissionError> {
-        let mut exec = SubgoalExecutor::new(self.config.subgoal.to_config()?)
+        let mut exec = SubgoalExecutor::new(self.config.subgoal)
             .map_err(|e| MissionError::config("subgoal", e.to_string()))?;
         let steps: Vec<NavStep> = plan
             .iter()

@@ -68,7 +68,9 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use tonav_core::{BaseTwist, JointState, PIPER_ARM_JOINTS, TimeDelta, Timestamp};
 use tonav_hw::can::{CanBus, CanFrame};
-use tonav_hw::piper::{FirmwareVersion, MitCodec, PiperArm, ids};
+use tonav_hw::piper::{FirmwareVersion, MitCodec, PiperArm, hex};
+/// What a frame means and which frames move the arm (defined beside the Piper driver).
+pub use tonav_hw::piper::{describe_frame, is_motion_frame};
 use tonav_hw::{Arm, Clock, ErrorType, MobileBase, Odometry};
 
 use super::{MissionError, Pacer};
@@ -317,22 +319,6 @@ pub fn perception_missing(arm: &ArmReadiness, base: Option<&str>) -> MissionErro
     ))
 }
 
-/// `true` for a host-to-arm frame that powers or moves the arm: motion control
-/// (0x150, 0x151), joint position (0x155..0x157), gripper (0x159), MIT (0x15A..0x15F)
-/// and motor enable (0x471).
-#[must_use]
-pub fn is_motion_frame(id: u16) -> bool {
-    matches!(
-        id,
-        ids::MOTION_CTRL_1
-            | ids::MOTION_CTRL_2
-            | ids::JOINT_CTRL_12..=0x157
-            | ids::GRIPPER_CTRL
-            | ids::MIT_CTRL_1..=0x15F
-            | ids::MOTOR_ENABLE
-    )
-}
-
 /// One command the host sent.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SentCommand {
@@ -458,92 +444,18 @@ impl<B: CanBus, K: Clock> CanBus for RecordingBus<B, K> {
     }
 }
 
-fn hex(data: &[u8]) -> String {
-    data.iter()
-        .map(|b| format!("{b:02X}"))
-        .collect::<Vec<_>>()
-        .join(" ")
-}
-
-/// What a host-to-arm frame means, decoded with the codec of the firmware
-/// (`codec`; MIT frames need it).
-#[must_use]
-pub fn describe_frame(frame: &CanFrame, codec: Option<MitCodec>) -> String {
-    let d = frame.padded();
-    match frame.id() {
-        ids::FIRMWARE => "firmware version query".to_owned(),
-        ids::MOTOR_ENABLE => format!(
-            "{} motor {}",
-            match d[1] {
-                0x02 => "enable",
-                0x01 => "disable",
-                _ => "enable/disable?",
-            },
-            if d[0] == 7 {
-                "1-6".to_owned()
-            } else {
-                d[0].to_string()
-            }
-        ),
-        ids::MOTION_CTRL_1 => match d[0] {
-            1 => "quick stop".to_owned(),
-            2 => "resume (drivers drop)".to_owned(),
-            _ => format!("motion control 1 track {} drag {}", d[1], d[2]),
-        },
-        ids::MOTION_CTRL_2 => format!(
-            "mode: control {:#04x}, move {:#04x}{}, speed {} %, mit {:#04x}",
-            d[0],
-            d[1],
-            match d[1] {
-                0x01 => " (MOVE J)",
-                0x04 | 0x06 => " (MIT)",
-                _ => "",
-            },
-            d[2],
-            d[3]
-        ),
-        id @ ids::JOINT_CTRL_12..=0x157 => {
-            let k = (id - ids::JOINT_CTRL_12) * 2 + 1;
-            let a = i32::from_be_bytes([d[0], d[1], d[2], d[3]]);
-            let b = i32::from_be_bytes([d[4], d[5], d[6], d[7]]);
-            format!(
-                "position J{k} {:+.4} rad, J{} {:+.4} rad",
-                f64::from(a).to_radians() / 1000.0,
-                k + 1,
-                f64::from(b).to_radians() / 1000.0
-            )
-        }
-        ids::GRIPPER_CTRL => format!(
-            "gripper {:.4} m, effort {:.3} N·m, code {}",
-            f64::from(i32::from_be_bytes([d[0], d[1], d[2], d[3]])) * 1e-6,
-            f64::from(u16::from_be_bytes([d[4], d[5]])) * 1e-3,
-            d[6]
-        ),
-        ids::MIT_CTRL_1..=0x15F => match codec.map(|c| c.decode(frame)) {
-            Some(Ok((j, c))) => format!(
-                "MIT J{j} p {:+.4} rad, v {:+.3} rad/s, kp {:.1}, kd {:.3}, t {:+.3} N·m (wire)",
-                c.p_des_rad, c.v_des_rad_s, c.kp, c.kd, c.t_ff_nm
-            ),
-            Some(Err(e)) => format!("MIT (undecodable: {e})"),
-            None => "MIT (firmware unknown)".to_owned(),
-        },
-        _ => "other".to_owned(),
-    }
-}
-
-/// A sport API id's name.
+/// A sport API id's name (`"other"` for an id the driver does not send); the table is
+/// [`tonav_hw::go2::sport::api_id::name`].
+#[cfg(feature = "go2")]
 #[must_use]
 pub fn sport_api_name(api_id: i64) -> &'static str {
-    match api_id {
-        1001 => "Damp",
-        1002 => "BalanceStand",
-        1003 => "StopMove",
-        1004 => "StandUp",
-        1005 => "StandDown",
-        1006 => "RecoveryStand",
-        1008 => "Move",
-        _ => "other",
-    }
+    tonav_hw::go2::sport::api_id::name(api_id).unwrap_or("other")
+}
+
+/// Without the Go2 driver no sport request is ever sent, so none has a name.
+#[cfg(not(feature = "go2"))]
+fn sport_api_name(_api_id: i64) -> &'static str {
+    "other"
 }
 
 /// One line per record: time since `start` (s), the wire form and its meaning.
@@ -628,18 +540,6 @@ pub fn summarize(records: &[SentRecord], start: Timestamp) -> Vec<CommandCount> 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn motion_frames_are_the_commanding_ids() {
-        for id in [
-            0x150, 0x151, 0x155, 0x156, 0x157, 0x159, 0x15A, 0x15F, 0x471,
-        ] {
-            assert!(is_motion_frame(id), "{id:#x}");
-        }
-        for id in [0x4AF, 0x2A1, 0x2A5, 0x251, 0x261, 0x158, 0x160] {
-            assert!(!is_motion_frame(id), "{id:#x}");
-        }
-    }
 
     #[test]
     fn frames_are_described_with_their_meaning() {

@@ -16,8 +16,14 @@ use crate::ControlError;
 use crate::aam::rate_limit;
 
 /// Configuration of the [`SubgoalExecutor`], validated by [`SubgoalConfig::validate`].
+///
+/// Serialized (feature `serde`, e.g. the mission's `[subgoal]` section) every field is
+/// optional (missing: its default), unknown keys are refused, and the durations are
+/// seconds under an `_s` name: `timeout_slack_s`, `blocked_window_s`, `stop_timeout_s`,
+/// `max_step_s`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct SubgoalConfig {
     /// Largest forward or backward speed, m/s. Default 0.4.
     pub max_speed_m_s: f64,
@@ -43,8 +49,16 @@ pub struct SubgoalConfig {
     /// limits) + `timeout_slack`. Default 2.0.
     pub timeout_factor: f64,
     /// See `timeout_factor`. Default 3 s.
+    #[cfg_attr(
+        feature = "serde",
+        serde(rename = "timeout_slack_s", with = "tonav_core::serde_seconds")
+    )]
     pub timeout_slack: TimeDelta,
     /// The window over which progress is checked. Default 2 s.
+    #[cfg_attr(
+        feature = "serde",
+        serde(rename = "blocked_window_s", with = "tonav_core::serde_seconds")
+    )]
     pub blocked_window: TimeDelta,
     /// Least forward progress per window, m. Default 0.02.
     pub blocked_min_progress_m: f64,
@@ -54,8 +68,16 @@ pub struct SubgoalConfig {
     /// this in rad/s). Default 0.02.
     pub stop_speed: f64,
     /// `Stop` fails after this long without settling. Default 2 s.
+    #[cfg_attr(
+        feature = "serde",
+        serde(rename = "stop_timeout_s", with = "tonav_core::serde_seconds")
+    )]
     pub stop_timeout: TimeDelta,
     /// The longest interval the rate limiter integrates over. Default 0.05 s.
+    #[cfg_attr(
+        feature = "serde",
+        serde(rename = "max_step_s", with = "tonav_core::serde_seconds")
+    )]
     pub max_step: TimeDelta,
 }
 

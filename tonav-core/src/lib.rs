@@ -36,6 +36,8 @@ pub use piper::{
     PIPER_ARM_JOINTS, PIPER_GRIPPER_MAX_OPENING_M, PIPER_JOINTS_WITH_GRIPPER, PIPER_REACH_M,
 };
 pub use planar::{planar_pose, wrap_angle};
+#[cfg(feature = "serde")]
+pub use time::serde_seconds;
 pub use time::{TimeDelta, Timestamp};
 pub use twist::BaseTwist;
 

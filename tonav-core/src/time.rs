@@ -290,6 +290,44 @@ impl core::fmt::Display for TimeDelta {
     }
 }
 
+/// Serde for a [`TimeDelta`] written as seconds (`f64`), for human-edited files:
+/// `#[serde(with = "tonav_core::serde_seconds")]` on a `TimeDelta` field. Reading rounds
+/// to the nearest nanosecond and refuses a non-finite or unrepresentable value.
+///
+/// ```
+/// # #[derive(serde::Serialize, serde::Deserialize)]
+/// # struct Settings {
+/// #     #[serde(with = "tonav_core::serde_seconds")]
+/// #     timeout_s: tonav_core::TimeDelta,
+/// # }
+/// let s: Settings = serde_json::from_str(r#"{"timeout_s": 0.25}"#).unwrap();
+/// assert_eq!(s.timeout_s.as_nanos(), 250_000_000);
+/// assert_eq!(serde_json::to_string(&s).unwrap(), r#"{"timeout_s":0.25}"#);
+/// assert!(serde_json::from_str::<Settings>(r#"{"timeout_s": 1e300}"#).is_err());
+/// ```
+#[cfg(feature = "serde")]
+pub mod serde_seconds {
+    use super::TimeDelta;
+
+    /// Writes `delta` as seconds.
+    ///
+    /// # Errors
+    /// The serializer's.
+    pub fn serialize<S: serde::Serializer>(delta: &TimeDelta, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_f64(delta.as_secs_f64())
+    }
+
+    /// Reads seconds into a [`TimeDelta`].
+    ///
+    /// # Errors
+    /// The deserializer's, or a custom error for a value [`TimeDelta::from_secs_f64`]
+    /// refuses.
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<TimeDelta, D::Error> {
+        let secs = <f64 as serde::Deserialize>::deserialize(d)?;
+        TimeDelta::from_secs_f64(secs).map_err(serde::de::Error::custom)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -28,6 +28,22 @@ pub mod api_id {
     pub const RECOVERY_STAND: i64 = 1006;
     /// Velocity command `{"x": vx, "y": vy, "z": vyaw}`.
     pub const MOVE: i64 = 1008;
+
+    /// The SDK's name of `id` (`"Move"`, `"StopMove"`, ...), `None` for an id this
+    /// driver does not send.
+    #[must_use]
+    pub const fn name(id: i64) -> Option<&'static str> {
+        Some(match id {
+            DAMP => "Damp",
+            BALANCE_STAND => "BalanceStand",
+            STOP_MOVE => "StopMove",
+            STAND_UP => "StandUp",
+            STAND_DOWN => "StandDown",
+            RECOVERY_STAND => "RecoveryStand",
+            MOVE => "Move",
+            _ => return None,
+        })
+    }
 }
 
 /// One sport-service command.

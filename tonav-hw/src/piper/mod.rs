@@ -19,6 +19,8 @@
 //! runs and tests of the driver against a simulated arm.
 
 mod codec;
+#[cfg(feature = "std")]
+mod describe;
 mod driver;
 mod feedback;
 mod firmware;
@@ -30,6 +32,8 @@ pub use codec::{
     MIT_POS_RANGE, MIT_VEL_RANGE, MitCodec, ModeCtrl, MotionCtrl, RangePolicy, encode_enable,
     encode_firmware_query, encode_joint_position, float_to_uint, ids, mdeg_from_rad, uint_to_float,
 };
+#[cfg(feature = "std")]
+pub use describe::{describe_frame, hex, is_motion_frame};
 pub use driver::{FeedbackRates, PiperArm, PiperConfig, PiperError, RateTracker};
 pub use feedback::{
     ArmStatus, DriverStatus, EFFORT_PER_CURRENT, Feedback, GripperFeedback, HighSpeed, JointAngles,
