@@ -39,6 +39,7 @@ mod report;
 pub mod robot;
 #[cfg(feature = "sim")]
 pub mod sim;
+mod stages;
 
 #[cfg(feature = "act")]
 pub use act_source::{

@@ -3,9 +3,8 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use tonav_control::{
-    AamController, AamMode, ControlError, Footprint, ImpedanceController, ImpedanceReference,
-    MitRanges, SafetyCheck, SafetyFilter, SafetyVerdict, SubgoalExecutor, SubgoalStatus,
-    planar_pose,
+    AamMode, Footprint, ImpedanceController, ImpedanceReference, MitRanges, SafetyFilter,
+    SafetyVerdict, planar_pose,
 };
 use tonav_core::nalgebra::{Isometry3, Vector3};
 use tonav_core::{
@@ -23,6 +22,7 @@ use super::report::{
     ManipulationMetrics, ManipulationSourceKind, MissionReport, PerceptionMetrics, PlannerKind,
     PoseError, SafeStopReason, SafeStopRecord, Stage, StageRecord,
 };
+use super::stages::{ApproachStage, StageStep, SubgoalStage};
 use super::{FILTER_HISTORY_TICKS, MissionConfig, MissionError};
 
 /// What the mission is asked to do.
@@ -335,45 +335,26 @@ where
         self.interrupt.load(Ordering::Relaxed)
     }
 
-    /// Runs the plan's steps up to `Approach`.
+    /// The plan's steps up to its `Approach`, each through the sub-goal stage.
     fn subgoals(&mut self, plan: &[NavStep]) -> Result<Result<(), Stop>, MissionError> {
-        let mut exec = SubgoalExecutor::new(self.config.subgoal)
-            .map_err(|e| MissionError::config("subgoal", e.to_string()))?;
-        let steps: Vec<NavStep> = plan
-            .iter()
-            .copied()
-            .take_while(|s| !matches!(s, NavStep::Approach))
-            .collect();
-        for (i, step) in steps.iter().enumerate() {
-            self.say(&format!(
-                "step {}/{}: {}",
-                i + 1,
-                steps.len(),
-                step_text(step)
-            ));
-            exec.start(*step, self.now, &self.odom)
-                .map_err(|e| MissionError::Plan(e.to_string()))?;
+        let mut stage = SubgoalStage::new(self.config.subgoal, plan)?;
+        while let Some((i, n, step)) = stage.start_next(self.now, &self.odom)? {
+            self.say(&format!("step {}/{n}: {}", i + 1, step_text(&step)));
             loop {
                 self.next_tick()?;
                 self.perceive()?;
                 if self.interrupted() {
                     return Ok(Err(self.terminal_stop(SafeStopReason::Interrupted)?));
                 }
-                let desired = match exec.update(self.now, &self.odom) {
-                    Ok(SubgoalStatus::Running(t)) => t,
-                    Ok(SubgoalStatus::Done | SubgoalStatus::HandOver) => break,
-                    Err(ControlError::StepTimeout { .. }) => {
-                        return Ok(Err(self.terminal_stop(SafeStopReason::SubgoalTimeout)?));
-                    }
-                    Err(ControlError::StepBlocked { .. }) => {
-                        return Ok(Err(self.terminal_stop(SafeStopReason::SubgoalBlocked)?));
-                    }
-                    Err(e) => return Err(MissionError::Plan(e.to_string())),
+                let desired = match stage.step(self.now, &self.odom)? {
+                    StageStep::Continue(twist) => twist,
+                    StageStep::Done(()) => break,
+                    StageStep::Stop(reason) => return Ok(Err(self.terminal_stop(reason)?)),
                 };
                 let (twist, blocked) = self.safe_twist(&desired);
                 if blocked {
-                    exec.abort();
-                    return Ok(Err(self.terminal_stop(SafeStopReason::ObstacleBlocking)?));
+                    let reason = stage.blocked();
+                    return Ok(Err(self.terminal_stop(reason)?));
                 }
                 self.send_twist(&twist)?;
                 self.record(None, None, None);
@@ -383,24 +364,28 @@ where
         Ok(Ok(()))
     }
 
-    /// The AAM approach; `Ok(Ok(errors at Ready))` once manipulation-ready.
+    /// The AAM approach through the approach stage; `Ok(Ok(errors at Ready))` once
+    /// manipulation-ready.
     fn approach(
         &mut self,
         stand_off_m: Option<f64>,
     ) -> Result<Result<(f64, f64), Stop>, MissionError> {
         let cfg = self.config.approach.to_config(stand_off_m)?;
-        let mut aam = AamController::new(cfg, self.intrinsics, self.robot.base_from_camera)
-            .map_err(|e| MissionError::config("approach", e.to_string()))?;
+        let mut stage = ApproachStage::new(
+            cfg,
+            self.intrinsics,
+            self.robot.base_from_camera,
+            self.now,
+            self.config.approach.timeout_s,
+            self.config.approach.max_safe_stop_s,
+            self.filter.has_target(),
+        )?;
         self.say(&format!(
             "AAM: stand-off {:.3} m, delay mode {:?}, safety filter {}",
             cfg.stand_off_m,
             self.filter.config().delay_mode,
             if self.safety.is_some() { "on" } else { "off" }
         ));
-        let started = self.now;
-        let mut acquired = self.filter.has_target();
-        let mut violated = false;
-        let mut last_mode: Option<AamMode> = None;
         loop {
             self.next_tick()?;
             self.perceive()?;
@@ -408,54 +393,33 @@ where
                 return Ok(Err(self.terminal_stop(SafeStopReason::Interrupted)?));
             }
             let estimate = self.filter.estimate();
-            let out = aam.step(
-                self.now,
-                estimate.as_ref(),
-                SafetyCheck::violated_if(violated),
-            );
-            if last_mode != Some(out.mode) {
-                match out.mode {
-                    AamMode::SafeStop(r) => {
-                        let reason = SafeStopReason::from_aam(r);
-                        // Waiting for the first measurement is acquisition, not a stop.
-                        if acquired || !reason.is_perception() {
-                            self.open_safe_stop(reason);
-                        }
-                    }
-                    m => {
-                        if !acquired {
-                            acquired = true;
-                            self.say("target acquired");
-                        }
-                        self.close_safe_stop();
-                        self.say(&format!("mode {m:?}"));
-                    }
-                }
-                last_mode = Some(out.mode);
-            }
-            let errors = out.errors.map(|e| (e.e_u, e.e_d_m));
-            if out.mode == AamMode::Ready {
-                self.send_twist(&BaseTwist::ZERO)?;
-                self.record(Some(out.mode), errors, None);
-                let (eu, ed) = errors.unwrap_or((f64::NAN, f64::NAN));
-                self.say(&format!("READY: e_u {eu:+.3}, e_d {:+.1} mm", ed * 1e3));
-                return Ok(Ok((eu, ed)));
-            }
-            let (twist, blocked) = self.safe_twist(&out.twist);
-            violated = blocked;
-            self.send_twist(&twist)?;
-            self.record(Some(out.mode), errors, None);
-            if let Some(i) = self.open_stop {
-                let rec = self.safe_stops[i];
-                if self.t_s() - rec.t_s >= self.config.approach.max_safe_stop_s {
-                    self.safe_stops[i].terminal = true;
+            let tick = match stage.step(self.now, estimate.as_ref()) {
+                StageStep::Continue(tick) => tick,
+                StageStep::Done((eu, ed)) => {
+                    self.close_safe_stop();
+                    self.say(&format!("mode {:?}", AamMode::Ready));
                     self.send_twist(&BaseTwist::ZERO)?;
-                    return Ok(Err(Stop { reason: rec.reason }));
+                    self.record(Some(AamMode::Ready), Some((eu, ed)), None);
+                    self.say(&format!("READY: e_u {eu:+.3}, e_d {:+.1} mm", ed * 1e3));
+                    return Ok(Ok((eu, ed)));
+                }
+                StageStep::Stop(reason) => return Ok(Err(self.terminal_stop(reason)?)),
+            };
+            if tick.mode_changed {
+                if let Some(reason) = tick.opens_stop {
+                    self.open_safe_stop(reason);
+                } else if !matches!(tick.mode, AamMode::SafeStop(_)) {
+                    if tick.acquired_now {
+                        self.say("target acquired");
+                    }
+                    self.close_safe_stop();
+                    self.say(&format!("mode {:?}", tick.mode));
                 }
             }
-            if secs_since(self.now, started) >= self.config.approach.timeout_s {
-                return Ok(Err(self.terminal_stop(SafeStopReason::ApproachTimeout)?));
-            }
+            let (twist, blocked) = self.safe_twist(&tick.twist);
+            stage.filtered(blocked);
+            self.send_twist(&twist)?;
+            self.record(Some(tick.mode), tick.errors, None);
         }
     }
 
