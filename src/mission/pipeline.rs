@@ -105,7 +105,7 @@ fn secs_since(t: Timestamp, start: Timestamp) -> f64 {
     t.checked_since(start).map_or(0.0, TimeDelta::as_secs_f64)
 }
 
-impl<A, B, C, S, P, M> Runner<'_, A, B, C, S, P, M>
+impl<'a, A, B, C, S, P, M> Runner<'a, A, B, C, S, P, M>
 where
     A: Arm<PIPER_ARM_JOINTS>,
     B: MobileBase,
@@ -599,92 +599,7 @@ where
         }
         Ok(())
     }
-}
 
-/// The final base pose against the ready pose, in the ready pose's frame.
-#[must_use]
-pub fn pose_error(world_from_base: &Pose3, world_from_ready: &Pose3) -> PoseError {
-    let (x, y, yaw) = planar_pose(world_from_base);
-    let (rx, ry, ryaw) = planar_pose(world_from_ready);
-    let (dx, dy) = (x - rx, y - ry);
-    let (s, c) = ryaw.sin_cos();
-    PoseError {
-        yaw_error_rad: tonav_core::wrap_angle(yaw - ryaw),
-        lateral_error_m: -s * dx + c * dy,
-        stand_off_error_m: c * dx + s * dy,
-    }
-}
-
-/// Runs a whole mission: the plan's sub-goals, the AAM approach with the
-/// delayed-measurement filter, the hybrid controller and the safety filter, then the
-/// manipulation through the chunk executor and the impedance law; and reports.
-///
-/// `progress` gets one line per event; `interrupt` (Ctrl-C) stops the base and holds
-/// the arm at the next tick. A mission that fails (a safe stop, a failed task) is a
-/// report with `success: false`; an error means it could not run.
-///
-/// # Errors
-/// [`MissionError::Config`] for an invalid configuration, [`MissionError::Device`] for
-/// a failing device, [`MissionError::Refused`] if the arm does not enable.
-#[allow(clippy::too_many_arguments)]
-pub fn run_mission<A, B, C, S, P, M>(
-    config: &MissionConfig,
-    robot: &mut Robot<A, B, C, S>,
-    pacer: &mut P,
-    task: &MissionTask,
-    source: &mut dyn ChunkSource,
-    monitor: &mut M,
-    progress: &mut dyn FnMut(Stage, &str),
-    interrupt: &AtomicBool,
-) -> Result<MissionReport, MissionError>
-where
-    A: Arm<PIPER_ARM_JOINTS>,
-    B: MobileBase,
-    C: RgbdCamera,
-    S: Segmenter,
-    P: Pacer,
-    M: Monitor,
-{
-    config.validate()?;
-    // The task's stand-off too, before anything moves (not at the approach).
-    config.approach.to_config(task.stand_off_m)?;
-    let mut runner = Runner::new(config, robot, pacer, monitor, progress, interrupt, task)?;
-    let plan_text: Vec<String> = task.plan.iter().map(step_text).collect();
-    runner.say(&format!(
-        "{} ({} steps): {}",
-        task.planner,
-        task.plan.len(),
-        plan_text.join(", ")
-    ));
-    let mut stages = vec![StageRecord {
-        stage: Stage::Plan,
-        start_s: 0.0,
-        end_s: 0.0,
-        success: !task.plan.is_empty(),
-        detail: format!("{}: {}", task.planner, plan_text.join(", ")),
-    }];
-    let outcome = runner.run_stages(task, source, &mut stages)?;
-    Ok(runner.report(task, source.kind(), plan_text, stages, outcome))
-}
-
-/// What the navigation and manipulation stages achieved.
-#[derive(Default)]
-struct StagesOutcome {
-    /// When the approach reached `Ready`, s, and its errors there `(e_u, e_d)`.
-    ready: Option<(f64, (f64, f64))>,
-    /// The manipulation's metrics, if it ran to its end.
-    manipulation: Option<ManipulationMetrics>,
-}
-
-impl<'a, A, B, C, S, P, M> Runner<'a, A, B, C, S, P, M>
-where
-    A: Arm<PIPER_ARM_JOINTS>,
-    B: MobileBase,
-    C: RgbdCamera,
-    S: Segmenter,
-    P: Pacer,
-    M: Monitor,
-{
     /// The runner at the pacer's now, the estimator, safety filter and perception front
     /// end built from `config`.
     fn new(
@@ -884,6 +799,81 @@ where
             success,
         }
     }
+}
+
+/// The final base pose against the ready pose, in the ready pose's frame.
+#[must_use]
+pub fn pose_error(world_from_base: &Pose3, world_from_ready: &Pose3) -> PoseError {
+    let (x, y, yaw) = planar_pose(world_from_base);
+    let (rx, ry, ryaw) = planar_pose(world_from_ready);
+    let (dx, dy) = (x - rx, y - ry);
+    let (s, c) = ryaw.sin_cos();
+    PoseError {
+        yaw_error_rad: tonav_core::wrap_angle(yaw - ryaw),
+        lateral_error_m: -s * dx + c * dy,
+        stand_off_error_m: c * dx + s * dy,
+    }
+}
+
+/// Runs a whole mission: the plan's sub-goals, the AAM approach with the
+/// delayed-measurement filter, the hybrid controller and the safety filter, then the
+/// manipulation through the chunk executor and the impedance law; and reports.
+///
+/// `progress` gets one line per event; `interrupt` (Ctrl-C) stops the base and holds
+/// the arm at the next tick. A mission that fails (a safe stop, a failed task) is a
+/// report with `success: false`; an error means it could not run.
+///
+/// # Errors
+/// [`MissionError::Config`] for an invalid configuration, [`MissionError::Device`] for
+/// a failing device, [`MissionError::Refused`] if the arm does not enable.
+#[allow(clippy::too_many_arguments)]
+pub fn run_mission<A, B, C, S, P, M>(
+    config: &MissionConfig,
+    robot: &mut Robot<A, B, C, S>,
+    pacer: &mut P,
+    task: &MissionTask,
+    source: &mut dyn ChunkSource,
+    monitor: &mut M,
+    progress: &mut dyn FnMut(Stage, &str),
+    interrupt: &AtomicBool,
+) -> Result<MissionReport, MissionError>
+where
+    A: Arm<PIPER_ARM_JOINTS>,
+    B: MobileBase,
+    C: RgbdCamera,
+    S: Segmenter,
+    P: Pacer,
+    M: Monitor,
+{
+    config.validate()?;
+    // The task's stand-off too, before anything moves (not at the approach).
+    config.approach.to_config(task.stand_off_m)?;
+    let mut runner = Runner::new(config, robot, pacer, monitor, progress, interrupt, task)?;
+    let plan_text: Vec<String> = task.plan.iter().map(step_text).collect();
+    runner.say(&format!(
+        "{} ({} steps): {}",
+        task.planner,
+        task.plan.len(),
+        plan_text.join(", ")
+    ));
+    let mut stages = vec![StageRecord {
+        stage: Stage::Plan,
+        start_s: 0.0,
+        end_s: 0.0,
+        success: !task.plan.is_empty(),
+        detail: format!("{}: {}", task.planner, plan_text.join(", ")),
+    }];
+    let outcome = runner.run_stages(task, source, &mut stages)?;
+    Ok(runner.report(task, source.kind(), plan_text, stages, outcome))
+}
+
+/// What the navigation and manipulation stages achieved.
+#[derive(Default)]
+struct StagesOutcome {
+    /// When the approach reached `Ready`, s, and its errors there `(e_u, e_d)`.
+    ready: Option<(f64, (f64, f64))>,
+    /// The manipulation's metrics, if it ran to its end.
+    manipulation: Option<ManipulationMetrics>,
 }
 
 #[cfg(test)]

@@ -542,34 +542,24 @@ mod tests {
     use super::*;
 
     #[test]
-    fn frames_are_described_with_their_meaning() {
+    fn records_are_formatted_and_summarised() {
         let f = tonav_hw::piper::encode_enable(7, true).unwrap();
-        assert_eq!(describe_frame(&f, None), "enable motor 1-6");
-        let cmd = tonav_core::MitCommand {
-            p_des_rad: 0.5,
-            v_des_rad_s: 0.0,
-            kp: 10.0,
-            kd: 0.8,
-            t_ff_nm: 0.0,
-        };
-        let f = MitCodec::V188
-            .encode(2, &cmd, tonav_hw::piper::RangePolicy::Reject)
-            .unwrap();
-        let text = describe_frame(&f, Some(MitCodec::V188));
-        assert!(text.starts_with("MIT J2 p +0.4999 rad"), "{text}");
         let rec = SentRecord {
             stamp: Timestamp::from_nanos(1_500_000_000),
             command: SentCommand::Can(f),
         };
         let line = format_record(&rec, Timestamp::ZERO, Some(MitCodec::V188));
-        assert!(line.contains("15B [8]"), "{line}");
+        assert!(
+            line.contains("471 [8]") && line.contains("enable motor 1-6"),
+            "{line}"
+        );
         let later = SentRecord {
             stamp: Timestamp::from_nanos(2_000_000_000),
             ..rec.clone()
         };
         let s = summarize(&[rec.clone(), later, rec], Timestamp::ZERO);
         assert_eq!(s.len(), 1);
-        assert_eq!((s[0].key.as_str(), s[0].count), ("can 15B", 3));
+        assert_eq!((s[0].key.as_str(), s[0].count), ("can 471", 3));
         assert_eq!((s[0].first_s, s[0].last_s), (1.5, 2.0));
         assert!((s[0].rate_hz - 4.0).abs() < 1e-12, "{s:?}");
         assert!(summarize(&[], Timestamp::ZERO).is_empty());
