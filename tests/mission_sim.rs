@@ -287,3 +287,25 @@ fn configuration_round_trips_and_bad_fields_are_named() {
     }
     std::fs::remove_file(&path).ok();
 }
+
+/// A simulator failure during a run reads as one: labelled by the pacer that stepped the
+/// world and printed as its message, not as "clock" and a Debug struct.
+#[test]
+fn simulator_errors_are_labelled_and_readable() {
+    use tonav::hw::Pacer;
+    use tonav::mission::MissionError;
+    use tonav::mission::sim::SimPacer;
+    use tonav::sim::{Sim, SimError};
+    let pacer = SimPacer::new(Sim::new(&scenario("drawer.toml")).unwrap());
+    assert_eq!(pacer.name(), "simulator");
+    let e = SimError::NonFinite {
+        at: tonav::core::Timestamp::from_millis(1_200).unwrap(),
+        what: "arm joint state",
+    };
+    let text = MissionError::device(pacer.name(), &e).to_string();
+    assert!(text.starts_with("simulator: "), "{text}");
+    assert!(
+        text.contains("arm joint state") && !text.contains("NonFinite {"),
+        "{text}"
+    );
+}

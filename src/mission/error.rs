@@ -18,7 +18,8 @@ pub enum MissionError {
     /// A device failed.
     #[error("{device}: {kind}: {message}")]
     Device {
-        /// Which device (`arm`, `base`, `camera`, `segmenter`, `clock`).
+        /// Which device (`arm`, `base`, `camera`, `segmenter`; `clock` or `simulator` for
+        /// the pacer).
         device: &'static str,
         /// The coarse kind of the failure.
         kind: ErrorKind,
@@ -65,7 +66,7 @@ impl MissionError {
         Self::Device {
             device,
             kind: e.kind(),
-            message: format!("{e:?}"),
+            message: e.to_string(),
         }
     }
 }

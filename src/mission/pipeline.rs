@@ -139,9 +139,10 @@ where
     /// Waits for the next tick, then reads odometry and predicts the filter.
     fn next_tick(&mut self) -> Result<(), MissionError> {
         let next = self.now.saturating_add(self.period);
+        let pacer = self.pacer.name();
         self.pacer
             .wait_until(next)
-            .map_err(|e| MissionError::device("clock", &e))?;
+            .map_err(|e| MissionError::device(pacer, &e))?;
         self.now = self.pacer.now().max(next);
         let odo = self
             .robot

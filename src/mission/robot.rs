@@ -157,9 +157,10 @@ where
         if elapsed(now, start) > timeout {
             return Ok(false);
         }
+        let name = pacer.name();
         pacer
             .wait_until(now.saturating_add(options.poll_period))
-            .map_err(|e| MissionError::device("clock", &e))?;
+            .map_err(|e| MissionError::device(name, &e))?;
     }
 }
 
@@ -297,9 +298,10 @@ where
                 tonav_hw::Error::kind(&last)
             )));
         }
+        let name = pacer.name();
         pacer
             .wait_until(now.saturating_add(options.poll_period))
-            .map_err(|e| MissionError::device("clock", &e))?;
+            .map_err(|e| MissionError::device(name, &e))?;
     }
 }
 

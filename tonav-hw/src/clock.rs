@@ -171,6 +171,12 @@ pub trait Pacer: Clock {
     /// # Errors
     /// Whatever prevents time from passing (a broken simulation).
     fn wait_until(&mut self, deadline: Timestamp) -> Result<(), <Self as Pacer>::Error>;
+
+    /// What makes time pass, for error messages: `"clock"` (sleeping on real hardware);
+    /// a simulator's pacer says `"simulator"`, whose errors come from stepping the world.
+    fn name(&self) -> &'static str {
+        "clock"
+    }
 }
 
 /// A manual clock paces by jumping to the deadline: time passes only when the loop

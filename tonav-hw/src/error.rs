@@ -57,8 +57,9 @@ impl core::fmt::Display for ErrorKind {
     }
 }
 
-/// An implementation's error type: anything `Debug` that can say its [`ErrorKind`].
-pub trait Error: core::fmt::Debug {
+/// An implementation's error type: `Debug` for logs, `Display` for the message a person
+/// reads (what failed, in words), and its [`ErrorKind`] for generic code.
+pub trait Error: core::fmt::Debug + core::fmt::Display {
     /// The coarse kind of this error.
     fn kind(&self) -> ErrorKind;
 }

@@ -28,6 +28,10 @@ impl Clock for SimPacer {
 impl Pacer for SimPacer {
     type Error = SimError;
 
+    fn name(&self) -> &'static str {
+        "simulator"
+    }
+
     fn wait_until(&mut self, deadline: Timestamp) -> Result<(), SimError> {
         self.sim.run_until(deadline)
     }

@@ -707,11 +707,11 @@ pub struct SegmenterConfig {
     pub drop_probability: f64,
     /// Probability that a mask is eroded or dilated.
     pub mask_noise_probability: f64,
-    /// Largest erosion / dilation, px (the amount is uniform in `1..=max`).
+    /// Largest erosion / dilation, px (the amount is uniform in `1..=max`; at most 16).
     pub mask_noise_max_px: u32,
     /// Probability that the answer is the mask of another visible object (an outlier).
     pub outlier_probability: f64,
-    /// Requests beyond this many in flight drop the oldest one.
+    /// Requests beyond this many in flight drop the oldest one (1 to 64).
     pub max_pending: usize,
     /// The score reported with each mask, in `[0, 1]`.
     pub score: f64,
@@ -832,7 +832,7 @@ pub struct FaultConfig {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PhysicsConfig {
-    /// Physics time step, s (1 ms or finer).
+    /// Physics time step, s (1 ms or finer, down to 10 µs).
     pub dt_s: f64,
     /// Solver iterations per step.
     pub solver_iterations: usize,
@@ -894,6 +894,15 @@ fn finite(field: &str, v: f64) -> Result<(), SimError> {
         Err(SimError::invalid(field, format!("must be finite, got {v}")))
     }
 }
+
+/// Finest physics step, s (100 kHz: 100 000 steps per simulated second already).
+const MIN_PHYSICS_DT_S: f64 = 1e-5;
+/// Most segmentation requests in flight.
+const MAX_PENDING_REQUESTS: usize = 64;
+/// Largest mask erosion / dilation, px.
+const MAX_MASK_NOISE_PX: u32 = 16;
+/// Largest offset of the arm's mount from the base origin, m.
+const MAX_MOUNT_OFFSET_M: f64 = 1.0;
 
 fn positive(field: &str, v: f64) -> Result<(), SimError> {
     if v.is_finite() && v > 0.0 {
@@ -997,10 +1006,13 @@ impl Scenario {
             return Err(SimError::invalid("name", "must not be empty"));
         }
         let p = &self.physics;
-        if !(p.dt_s.is_finite() && p.dt_s > 0.0 && p.dt_s <= 0.001 + 1e-12) {
+        if !(p.dt_s.is_finite() && p.dt_s >= MIN_PHYSICS_DT_S && p.dt_s <= 0.001 + 1e-12) {
             return Err(SimError::invalid(
                 "physics.dt_s",
-                format!("must be in (0, 0.001] s (1 kHz or finer), got {}", p.dt_s),
+                format!(
+                    "must be in [{MIN_PHYSICS_DT_S}, 0.001] s (1 to 100 kHz), got {}",
+                    p.dt_s
+                ),
             ));
         }
         if p.solver_iterations == 0 || p.solver_iterations > 64 {
@@ -1021,6 +1033,7 @@ impl Scenario {
         }
         let rb = &self.robot;
         rb.start.check("robot.start")?;
+        self.inside_room("robot.start", &rb.start)?;
         let b = &rb.base;
         for (i, v) in b.max_speed_m_s.iter().enumerate() {
             positive(&format!("robot.base.max_speed_m_s[{i}]"), *v)?;
@@ -1050,6 +1063,13 @@ impl Scenario {
         let a = &rb.arm;
         for (i, v) in a.mount_m.iter().enumerate() {
             finite(&format!("robot.arm.mount_m[{i}]"), *v)?;
+            // On the base: within a metre of its origin (the Go2-W is 0.7 m long).
+            if v.abs() > MAX_MOUNT_OFFSET_M {
+                return Err(SimError::invalid(
+                    format!("robot.arm.mount_m[{i}]"),
+                    format!("must be within ±{MAX_MOUNT_OFFSET_M} m of the base origin, got {v}"),
+                ));
+            }
         }
         check_q("robot.arm.initial_q_rad", &a.initial_q_rad)?;
         gripper("robot.arm.initial_gripper_m", a.initial_gripper_m)?;
@@ -1150,8 +1170,24 @@ impl Scenario {
         probability("segmenter.mask_noise_probability", s.mask_noise_probability)?;
         probability("segmenter.outlier_probability", s.outlier_probability)?;
         probability("segmenter.score", s.score)?;
-        if s.max_pending == 0 {
-            return Err(SimError::invalid("segmenter.max_pending", "must be >= 1"));
+        if !(1..=MAX_PENDING_REQUESTS).contains(&s.max_pending) {
+            return Err(SimError::invalid(
+                "segmenter.max_pending",
+                format!(
+                    "must be in 1..={MAX_PENDING_REQUESTS}, got {}",
+                    s.max_pending
+                ),
+            ));
+        }
+        // Each pixel of noise is one erosion or dilation pass over the mask.
+        if s.mask_noise_max_px > MAX_MASK_NOISE_PX {
+            return Err(SimError::invalid(
+                "segmenter.mask_noise_max_px",
+                format!(
+                    "must be at most {MAX_MASK_NOISE_PX} px, got {}",
+                    s.mask_noise_max_px
+                ),
+            ));
         }
         let f = &self.faults;
         for (i, w) in f.observation_drops.iter().enumerate() {
@@ -1192,9 +1228,25 @@ impl Scenario {
         Ok(())
     }
 
+    /// `pose` lies inside the room's walls (the room is centred on the origin).
+    fn inside_room(&self, field: &str, pose: &PlanarPose) -> Result<(), SimError> {
+        let [sx, sy] = self.room.size_m;
+        if pose.x_m.abs() < sx / 2.0 && pose.y_m.abs() < sy / 2.0 {
+            return Ok(());
+        }
+        Err(SimError::invalid(
+            field,
+            format!(
+                "({}, {}) is outside the {sx} m x {sy} m room (centred on the origin)",
+                pose.x_m, pose.y_m
+            ),
+        ))
+    }
+
     fn validate_task(&self) -> Result<(), SimError> {
         let t = &self.task;
         t.pose.check("task.pose")?;
+        self.inside_room("task.pose", &t.pose)?;
         if t.query.trim().is_empty() {
             return Err(SimError::invalid("task.query", "must not be empty"));
         }

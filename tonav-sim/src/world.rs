@@ -295,6 +295,16 @@ impl World {
             scenario: sc,
             failed: None,
         };
+        if world.base_collides(&world.base.pose) {
+            let st = &world.scenario.robot.start;
+            return Err(SimError::invalid(
+                "robot.start",
+                format!(
+                    "the base at ({}, {}) overlaps a wall, furniture or the task object",
+                    st.x_m, st.y_m
+                ),
+            ));
+        }
         // One settling step builds the broad phase (so the first frame sees the scene);
         // simulated time still starts at zero.
         world.arm.apply_drive(&mut world.physics);

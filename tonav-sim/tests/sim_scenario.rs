@@ -102,6 +102,39 @@ fn bad_values_are_rejected_naming_the_field() {
             "initial_opening_m = 0.15\nfriction_n = nan",
             "task.drawer.friction_n",
         ),
+        // Values that used to hang the simulator (4e9 erosion passes per mask; a
+        // nanosecond physics step).
+        (
+            "[room]\n",
+            "[segmenter]\nmask_noise_max_px = 4294967295\n\n[room]\n",
+            "segmenter.mask_noise_max_px",
+        ),
+        (
+            "[room]\n",
+            "[physics]\ndt_s = 1e-9\n\n[room]\n",
+            "physics.dt_s",
+        ),
+        (
+            "[room]\n",
+            "[segmenter]\nmax_pending = 1000000000\n\n[room]\n",
+            "segmenter.max_pending",
+        ),
+        // A start outside the room, a task object outside it, an arm mounted off the robot.
+        (
+            "start = { x_m = -1.5, y_m = 0.5,",
+            "start = { x_m = -9.5, y_m = 0.5,",
+            "robot.start",
+        ),
+        (
+            "pose = { x_m = 2.55, y_m = 0.5,",
+            "pose = { x_m = 2.55, y_m = 7.5,",
+            "task.pose",
+        ),
+        (
+            "[robot]\n",
+            "[robot]\narm = { mount_m = [0.25, 0.0, 1e6] }\n",
+            "robot.arm.mount_m[2]",
+        ),
     ];
     for (from, to, field) in cases {
         assert!(base.contains(from), "{from}");
@@ -219,4 +252,18 @@ fn the_world_and_its_devices_can_move_to_other_threads() {
     send::<tonav_sim::SimBase>();
     send::<tonav_sim::SimCamera>();
     send::<tonav_sim::SimSegmenter>();
+}
+
+/// A start pose inside the sofa is refused when the world is built, naming the field (it
+/// used to run, and fail later as a "clock" device fault).
+#[test]
+fn a_start_inside_furniture_is_refused() {
+    let base = text("drawer");
+    let from = "start = { x_m = -1.5, y_m = 0.5,";
+    assert!(base.contains(from));
+    let sc = Scenario::from_toml_str(&base.replacen(from, "start = { x_m = -1.5, y_m = -2.0,", 1))
+        .unwrap();
+    let err = Sim::new(&sc).unwrap_err();
+    assert_eq!(field_of(err), "robot.start");
+    Sim::new(&Scenario::from_toml_str(&base).unwrap()).unwrap();
 }
