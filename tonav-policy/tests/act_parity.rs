@@ -533,6 +533,87 @@ fn two_cameras_match_lerobot_camera_after_camera() {
     std::fs::remove_dir_all(dir).unwrap();
 }
 
+/// The two-camera fixture's `config.json` text with the cameras' names swapped, so
+/// that `observation.images.wrist` comes first in the file (its entry, like the other,
+/// is `[3, 64, 96]`) and the names do not sort in file order.
+fn wrist_first(text: &str) -> String {
+    let (front, wrist) = ("observation.images.front", "observation.images.wrist");
+    assert_eq!(text.matches(front).count(), 1);
+    assert!(text.find(front) < text.find(wrist));
+    let swapped = text
+        .replace(front, "@front@")
+        .replace(wrist, front)
+        .replace("@front@", wrist);
+    assert!(swapped.find(wrist) < swapped.find(front));
+    swapped
+}
+
+/// LeRobot orders the cameras as `input_features` lists them in `config.json` (Python
+/// dicts keep insertion order), not by name: the config keeps the file's order, and the
+/// images given in that order match LeRobot (each camera has its own normaliser
+/// statistics, so a mix-up would show).
+#[test]
+fn cameras_follow_the_config_file_order_not_the_names() {
+    let text =
+        std::fs::read_to_string(std::path::Path::new(FIXTURE_2CAM).join("config.json")).unwrap();
+    let text = wrist_first(&text);
+    let keys =
+        |cfg: &ActConfig| -> Vec<String> { cfg.cameras.iter().map(|c| c.key.clone()).collect() };
+    let cfg = ActConfig::from_json(&text).unwrap();
+    assert_eq!(
+        keys(&cfg),
+        ["observation.images.wrist", "observation.images.front"]
+    );
+    // A key repeated in `input_features` keeps its first place (as in Python).
+    let repeated = text.replacen(
+        "\"observation.state\"",
+        "\"observation.images.front\": {\"type\": \"VISUAL\", \"shape\": [3, 64, 96]}, \
+         \"observation.state\"",
+        1,
+    );
+    let cfg = ActConfig::from_json(&repeated).unwrap();
+    assert_eq!(
+        keys(&cfg),
+        ["observation.images.front", "observation.images.wrist"]
+    );
+
+    let dir = checkpoint(
+        FIXTURE_2CAM,
+        "2cam-order",
+        "model.safetensors.header.json",
+        None,
+        |_| {},
+    );
+    std::fs::write(dir.join("config.json"), &text).unwrap();
+    let mut policy = ActPolicy::load(&dir).unwrap();
+    assert_eq!(
+        keys(policy.config()),
+        ["observation.images.wrist", "observation.images.front"]
+    );
+    let r = reference(FIXTURE_2CAM);
+    let (state, images) = observation_images(&r);
+    // The reference's front and wrist images, in the config's order.
+    let (front, wrist) = (images[0].as_slice(), images[1].as_slice());
+    let out = policy
+        .predict(&Observation {
+            state: &state,
+            images: &[wrist, front],
+        })
+        .unwrap();
+    let err = chunk_errors(&out, &r).0;
+    eprintln!("wrist-first config: max |d| normalised chunk {err:e}");
+    assert!(err <= 1e-4, "{err}");
+    // In the names' order the statistics would be applied to the wrong images.
+    let out = policy
+        .predict(&Observation {
+            state: &state,
+            images: &[front, wrist],
+        })
+        .unwrap();
+    assert!(chunk_errors(&out, &r).0 > 1e-3);
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
 /// Issue 21: a pre-norm transformer (LayerNorm before attention and feed-forward, the
 /// final encoder LayerNorm) with exact GELU feed-forward layers, two decoder layers,
 /// two cameras, MIN_MAX state and action, a 100-step chunk; on one thread and two,

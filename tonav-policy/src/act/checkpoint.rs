@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use safetensors::{Dtype, SafeTensors};
+use serde::de::{Deserialize, Deserializer, IgnoredAny, MapAccess, Visitor};
 use serde_json::Value;
 
 use super::ActError;
@@ -105,7 +106,8 @@ pub struct ActConfig {
     pub state_dim: usize,
     /// `action` dimension.
     pub action_dim: usize,
-    /// Cameras in LeRobot's order (key order of `input_features`).
+    /// Cameras in LeRobot's order: the key order of `input_features` in `config.json`
+    /// (the order [`Observation::images`](super::Observation::images) follows).
     pub cameras: Vec<CameraFeature>,
     /// Predicted steps per chunk.
     pub chunk_size: usize,
@@ -138,6 +140,85 @@ pub struct ActConfig {
     pub norm_state: NormMode,
     /// See `norm_visual`.
     pub norm_action: NormMode,
+}
+
+/// The keys of the top-level object's `input_features` in the order of the JSON text,
+/// each once where it first appears (as Python's `json.load` orders a dict; serde_json's
+/// [`Value`] sorts its keys). Empty where there is no `input_features` object.
+struct InputOrder(Vec<String>);
+
+impl<'de> Deserialize<'de> for InputOrder {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        /// The top-level object: the last `input_features`' keys (the one [`Value`]
+        /// keeps), the other values skipped.
+        struct Top;
+        impl<'de> Visitor<'de> for Top {
+            type Value = InputOrder;
+            fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                f.write_str("a JSON object")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<InputOrder, A::Error> {
+                let mut order = Vec::new();
+                while let Some(key) = map.next_key::<String>()? {
+                    if key == "input_features" {
+                        order = map.next_value::<Keys>()?.0;
+                    } else {
+                        map.next_value::<IgnoredAny>()?;
+                    }
+                }
+                Ok(InputOrder(order))
+            }
+        }
+        d.deserialize_map(Top)
+    }
+}
+
+/// An object's keys in order, first appearances only (any other value: none).
+struct Keys(Vec<String>);
+
+impl<'de> Deserialize<'de> for Keys {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct KeysVisitor;
+        impl<'de> Visitor<'de> for KeysVisitor {
+            type Value = Keys;
+            fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                f.write_str("any JSON value")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Keys, A::Error> {
+                let mut keys: Vec<String> = Vec::new();
+                while let Some(key) = map.next_key::<String>()? {
+                    map.next_value::<IgnoredAny>()?;
+                    if !keys.contains(&key) {
+                        keys.push(key);
+                    }
+                }
+                Ok(Keys(keys))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Keys, A::Error> {
+                while seq.next_element::<IgnoredAny>()?.is_some() {}
+                Ok(Keys(Vec::new()))
+            }
+            fn visit_bool<E>(self, _: bool) -> Result<Keys, E> {
+                Ok(Keys(Vec::new()))
+            }
+            fn visit_i64<E>(self, _: i64) -> Result<Keys, E> {
+                Ok(Keys(Vec::new()))
+            }
+            fn visit_u64<E>(self, _: u64) -> Result<Keys, E> {
+                Ok(Keys(Vec::new()))
+            }
+            fn visit_f64<E>(self, _: f64) -> Result<Keys, E> {
+                Ok(Keys(Vec::new()))
+            }
+            fn visit_str<E>(self, _: &str) -> Result<Keys, E> {
+                Ok(Keys(Vec::new()))
+            }
+            fn visit_unit<E>(self) -> Result<Keys, E> {
+                Ok(Keys(Vec::new()))
+            }
+        }
+        d.deserialize_any(KeysVisitor)
+    }
 }
 
 fn field<'a>(v: &'a Value, key: &'static str) -> Result<&'a Value, ActError> {
@@ -250,9 +331,14 @@ impl ActConfig {
                     key: "input_features".into(),
                     value: v["input_features"].to_string(),
                 })?;
+        // The Value parsed, so the text does; its object's keys are `inputs`' keys.
+        let order = serde_json::from_str::<InputOrder>(text).map_err(|e| ActError::Json {
+            file: "config.json".into(),
+            message: e.to_string(),
+        })?;
         let mut state_dim = None;
         let mut cameras = Vec::new();
-        for (key, feature) in inputs {
+        for (key, feature) in order.0.iter().filter_map(|k| inputs.get_key_value(k)) {
             let kind = feature.get("type").and_then(Value::as_str).unwrap_or("");
             let shape = shape_of(feature, key)?;
             match (kind, shape.as_slice()) {
