@@ -1,19 +1,21 @@
 //! Counts heap allocations of `ActPolicy::predict` after load (buffers are sized at load
 //! by a forward on zeros), on one thread and on two (the policy's own worker thread; the
-//! counting allocator sees every thread of the process), with packed weights and with
-//! every product on faer's row-major path; post-norm ReLU and pre-norm GELU transformers.
+//! counting allocator sees every thread of the process), with each packed kernel this CPU
+//! has (AVX-512, AVX2; forced) and with every product on faer's row-major path;
+//! post-norm ReLU and pre-norm GELU transformers.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod act_common;
 
-use tonav_policy::act::{ActPolicy, LoadOptions, Observation};
+use tonav_policy::act::{ActPolicy, KernelChoice, LoadOptions, Observation};
 
 /// Allocations of `FORWARDS` forwards after load and one more forward.
-fn allocations(fixture: &str, tag: &str, threads: usize, pack_weights: bool) -> usize {
+fn allocations(fixture: &str, tag: &str, threads: usize, kernel: KernelChoice) -> usize {
     let dir = act_common::checkpoint(fixture, tag, "model.safetensors.header.json", None, |_| {});
     let mut options = LoadOptions::default();
-    options.pack_weights = pack_weights;
+    options.kernel = kernel;
     let mut policy = ActPolicy::load_with(&dir, &options).unwrap();
+    assert_eq!(policy.kernel(), kernel);
     policy.set_threads(threads).unwrap();
     assert_eq!(policy.threads(), threads);
     let r = act_common::reference(fixture);
@@ -42,8 +44,14 @@ const FORWARDS: usize = 5;
 /// (One test, so that no other test thread allocates while this one counts.)
 #[test]
 fn predict_does_not_allocate_after_load_on_one_or_two_threads() {
+    let mut configs: Vec<(usize, KernelChoice)> = act_common::available_kernels()
+        .into_iter()
+        .filter(|&k| k != KernelChoice::Faer)
+        .flat_map(|k| [(1, k), (2, k)])
+        .collect();
+    configs.push((2, KernelChoice::Faer));
     let mut counts = Vec::new();
-    for (threads, packed) in [(1, true), (2, true), (2, false)] {
+    for &(threads, kernel) in &configs {
         for (fixture, tag) in [
             (act_common::FIXTURE, "alloc-small"),
             (act_common::FIXTURE_FULL, "alloc-full"),
@@ -51,16 +59,16 @@ fn predict_does_not_allocate_after_load_on_one_or_two_threads() {
         ] {
             let n = allocations(
                 fixture,
-                &format!("{tag}-{threads}-{packed}"),
+                &format!("{tag}-{threads}-{kernel:?}"),
                 threads,
-                packed,
+                kernel,
             );
             eprintln!(
-                "{tag}, {threads} thread(s), packed weights {packed}: {n} allocations in \
-                 {FORWARDS} forwards"
+                "{tag}, {threads} thread(s), {kernel:?}: {n} allocations in {FORWARDS} \
+                 forwards"
             );
             counts.push(n);
         }
     }
-    assert_eq!(counts, [0; 9]);
+    assert_eq!(counts, vec![0; 3 * configs.len()]);
 }

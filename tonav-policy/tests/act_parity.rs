@@ -6,13 +6,22 @@
 mod act_common;
 
 use act_common::{
-    FIXTURE, FIXTURE_2CAM, FIXTURE_FULL, FIXTURE_PRENORM, checkpoint, flat, observation,
-    observation_images, reference,
+    FIXTURE, FIXTURE_2CAM, FIXTURE_FULL, FIXTURE_PRENORM, KERNELS, available_kernels, checkpoint,
+    flat, observation, observation_images, reference,
 };
 use tonav_policy::act::{
-    ActConfig, ActError, ActPolicy, ChunkPrediction, LoadOptions, NormMode, Observation,
-    VelocitySource,
+    ActConfig, ActError, ActPolicy, ChunkPrediction, KernelChoice, LoadOptions, NormMode,
+    Observation, VelocitySource,
 };
+
+/// The checkpoint in `dir` with the matrix kernel forced to `kernel`.
+fn load_kernel(dir: &std::path::Path, kernel: KernelChoice) -> ActPolicy {
+    let mut options = LoadOptions::default();
+    options.kernel = kernel;
+    let policy = ActPolicy::load_with(dir, &options).unwrap();
+    assert_eq!(policy.kernel(), kernel);
+    policy
+}
 
 fn max_abs(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
@@ -63,14 +72,18 @@ fn predict_reference<'a>(policy: &'a mut ActPolicy, r: &serde_json::Value) -> Ch
 #[test]
 fn plain_lerobot_checkpoint_matches_lerobot_within_1e4() {
     let dir = plain("plain");
+    let r = reference(FIXTURE);
+    for kernel in available_kernels() {
+        let mut policy = load_kernel(&dir, kernel);
+        let out = predict_reference(&mut policy, &r);
+        let (err_norm, err) = chunk_errors(&out, &r);
+        eprintln!("parity, {kernel:?}: max |d| normalised chunk {err_norm:e}, raw chunk {err:e}");
+        assert!(err_norm <= 1e-4, "{kernel:?}: {err_norm}");
+        assert!(err <= 1e-4, "{kernel:?}: {err}");
+    }
     let mut policy = ActPolicy::load(&dir).unwrap();
     assert_eq!(policy.velocity_source(), VelocitySource::FiniteDifference);
-    let r = reference(FIXTURE);
     let out = predict_reference(&mut policy, &r);
-    let (err_norm, err) = chunk_errors(&out, &r);
-    eprintln!("parity: max |d| normalised chunk {err_norm:e}, raw chunk {err:e}");
-    assert!(err_norm <= 1e-4, "{err_norm}");
-    assert!(err <= 1e-4, "{err}");
     // Finite-difference velocities: central differences over 1/30 s.
     let a = out.action_dim;
     let fd = (out.positions[2 * a] - out.positions[0]) / (2.0 / 30.0);
@@ -85,13 +98,15 @@ fn plain_lerobot_checkpoint_matches_lerobot_within_1e4() {
 #[test]
 fn velocity_head_checkpoint_matches_lerobot_decoder_plus_head() {
     let dir = with_velocity_head("vel");
-    let mut policy = ActPolicy::load(&dir).unwrap();
-    assert_eq!(policy.velocity_source(), VelocitySource::Head);
     let r = reference(FIXTURE);
-    let out = predict_reference(&mut policy, &r);
-    assert!(chunk_errors(&out, &r).0 <= 1e-4);
-    let err = max_abs(out.velocities, &flat(&r["velocity_chunk"]));
-    assert!(err <= 1e-4, "{err}");
+    for kernel in available_kernels() {
+        let mut policy = load_kernel(&dir, kernel);
+        assert_eq!(policy.velocity_source(), VelocitySource::Head);
+        let out = predict_reference(&mut policy, &r);
+        assert!(chunk_errors(&out, &r).0 <= 1e-4, "{kernel:?}");
+        let err = max_abs(out.velocities, &flat(&r["velocity_chunk"]));
+        assert!(err <= 1e-4, "{kernel:?}: {err}");
+    }
     std::fs::remove_dir_all(dir).unwrap();
 }
 
@@ -460,7 +475,7 @@ fn full_size_checkpoint_matches_lerobot_within_1e4() {
         None,
         |_| {},
     );
-    let mut policy = ActPolicy::load(&dir).unwrap();
+    let policy = ActPolicy::load(&dir).unwrap();
     let cfg = policy.config().clone();
     assert_eq!(
         (cfg.dim_model, cfg.n_heads, cfg.dim_feedforward),
@@ -470,30 +485,29 @@ fn full_size_checkpoint_matches_lerobot_within_1e4() {
         (cfg.chunk_size, cfg.state_dim, cfg.action_dim),
         (30, 14, 14)
     );
+    drop(policy);
     let r = reference(FIXTURE_FULL);
     let (state, img) = observation(&r);
-    // The configurations of the engine: the calling thread with its worker (the
-    // default here), the calling thread alone, and every product on faer's row-major
-    // path (what CPUs without AVX-512F run).
-    let mut options = LoadOptions::default();
-    options.pack_weights = false;
-    let mut unpacked = ActPolicy::load_with(&dir, &options).unwrap();
-    for (threads, packed) in [(2, true), (1, true), (2, false)] {
-        let policy = if packed { &mut policy } else { &mut unpacked };
-        policy.set_threads(threads).unwrap();
-        let out = policy
-            .predict(&Observation {
-                state: &state,
-                images: &[&img],
-            })
-            .unwrap();
-        let (err_norm, err) = chunk_errors(&out, &r);
-        eprintln!(
-            "full-size parity, {threads} thread(s), packed weights {packed}: max |d| \
-             normalised chunk {err_norm:e}, raw chunk {err:e}"
-        );
-        assert!(err_norm <= 1e-4, "{err_norm}");
-        assert!(err <= 1e-4, "{err}");
+    // The configurations of the engine: each matrix kernel this CPU has (AVX-512, AVX2,
+    // faer's), on the calling thread with its worker and on the calling thread alone.
+    for kernel in available_kernels() {
+        let mut policy = load_kernel(&dir, kernel);
+        for threads in [2, 1] {
+            policy.set_threads(threads).unwrap();
+            let out = policy
+                .predict(&Observation {
+                    state: &state,
+                    images: &[&img],
+                })
+                .unwrap();
+            let (err_norm, err) = chunk_errors(&out, &r);
+            eprintln!(
+                "full-size parity, {kernel:?}, {threads} thread(s): max |d| normalised \
+                 chunk {err_norm:e}, raw chunk {err:e}"
+            );
+            assert!(err_norm <= 1e-4, "{kernel:?}, {threads}: {err_norm}");
+            assert!(err <= 1e-4, "{kernel:?}, {threads}: {err}");
+        }
     }
     std::fs::remove_dir_all(dir).unwrap();
 }
@@ -507,7 +521,7 @@ fn two_cameras_match_lerobot_camera_after_camera() {
         None,
         |_| {},
     );
-    let mut policy = ActPolicy::load(&dir).unwrap();
+    let policy = ActPolicy::load(&dir).unwrap();
     let keys: Vec<&str> = policy
         .config()
         .cameras
@@ -518,18 +532,22 @@ fn two_cameras_match_lerobot_camera_after_camera() {
         keys,
         ["observation.images.front", "observation.images.wrist"]
     );
+    drop(policy);
     let r = reference(FIXTURE_2CAM);
     let (state, images) = observation_images(&r);
     let images: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();
     assert_eq!(images.len(), 2);
-    let out = policy
-        .predict(&Observation {
-            state: &state,
-            images: &images,
-        })
-        .unwrap();
-    let err = chunk_errors(&out, &r).0;
-    assert!(err <= 1e-4, "{err}");
+    for kernel in available_kernels() {
+        let mut policy = load_kernel(&dir, kernel);
+        let out = policy
+            .predict(&Observation {
+                state: &state,
+                images: &images,
+            })
+            .unwrap();
+        let err = chunk_errors(&out, &r).0;
+        assert!(err <= 1e-4, "{kernel:?}: {err}");
+    }
     std::fs::remove_dir_all(dir).unwrap();
 }
 
@@ -617,7 +635,7 @@ fn cameras_follow_the_config_file_order_not_the_names() {
 /// Issue 21: a pre-norm transformer (LayerNorm before attention and feed-forward, the
 /// final encoder LayerNorm) with exact GELU feed-forward layers, two decoder layers,
 /// two cameras, MIN_MAX state and action, a 100-step chunk; on one thread and two,
-/// with packed and with row-major weights.
+/// with each matrix kernel this CPU has.
 #[test]
 fn prenorm_gelu_checkpoint_matches_lerobot_within_1e4() {
     let header = "model.safetensors.header.json";
@@ -625,11 +643,9 @@ fn prenorm_gelu_checkpoint_matches_lerobot_within_1e4() {
     let r = reference(FIXTURE_PRENORM);
     assert_eq!(r["pre_norm"], true);
     assert_eq!(r["feedforward_activation"], "gelu");
-    let mut options = LoadOptions::default();
-    options.pack_weights = false;
-    let mut unpacked = ActPolicy::load_with(&dir, &options).unwrap();
-    let mut policy = ActPolicy::load(&dir).unwrap();
+    let policy = ActPolicy::load(&dir).unwrap();
     let cfg = policy.config().clone();
+    drop(policy);
     assert_eq!((cfg.chunk_size, cfg.n_decoder_layers), (100, 2));
     assert_eq!(
         (cfg.norm_state, cfg.norm_action),
@@ -650,18 +666,20 @@ fn prenorm_gelu_checkpoint_matches_lerobot_within_1e4() {
         state: &state,
         images: &images,
     };
-    for (threads, packed) in [(2, true), (1, true), (2, false), (1, false)] {
-        let policy = if packed { &mut policy } else { &mut unpacked };
-        policy.set_threads(threads).unwrap();
-        let out = policy.predict(&obs).unwrap();
-        assert_eq!(out.steps, 100);
-        let (err_norm, err) = chunk_errors(&out, &r);
-        eprintln!(
-            "pre-norm GELU parity, {threads} thread(s), packed weights {packed}: max |d| \
-             normalised chunk {err_norm:e}, raw chunk {err:e}"
-        );
-        assert!(err_norm <= 1e-4, "{err_norm}");
-        assert!(err <= 1e-4, "{err}");
+    for kernel in available_kernels() {
+        let mut policy = load_kernel(&dir, kernel);
+        for threads in [2, 1] {
+            policy.set_threads(threads).unwrap();
+            let out = policy.predict(&obs).unwrap();
+            assert_eq!(out.steps, 100);
+            let (err_norm, err) = chunk_errors(&out, &r);
+            eprintln!(
+                "pre-norm GELU parity, {kernel:?}, {threads} thread(s): max |d| normalised \
+                 chunk {err_norm:e}, raw chunk {err:e}"
+            );
+            assert!(err_norm <= 1e-4, "{kernel:?}, {threads}: {err_norm}");
+            assert!(err <= 1e-4, "{kernel:?}, {threads}: {err}");
+        }
     }
     std::fs::remove_dir_all(dir).unwrap();
 }
@@ -688,15 +706,13 @@ fn full_size_prenorm_gelu_gives_one_chunk_on_every_configuration() {
         state: &state,
         images: &[&img],
     };
-    let mut options = LoadOptions::default();
-    options.pack_weights = false;
-    let mut unpacked = ActPolicy::load_with(&dir, &options).unwrap();
-    let mut policy = ActPolicy::load(&dir).unwrap();
     let mut chunks = Vec::new();
-    for (threads, packed) in [(2, true), (1, true), (2, false)] {
-        let policy = if packed { &mut policy } else { &mut unpacked };
-        policy.set_threads(threads).unwrap();
-        chunks.push(policy.predict(&obs).unwrap().positions_normalized.to_vec());
+    for kernel in available_kernels() {
+        let mut policy = load_kernel(&dir, kernel);
+        for threads in [2, 1] {
+            policy.set_threads(threads).unwrap();
+            chunks.push(policy.predict(&obs).unwrap().positions_normalized.to_vec());
+        }
     }
     for other in &chunks[1..] {
         let err = max_abs(&chunks[0], other);
@@ -730,9 +746,10 @@ fn policy_is_send() {
     send::<ActPolicy>();
 }
 
-/// The forward with packed weights (where this CPU has AVX-512F) and with every product
-/// on faer's row-major path give the same chunk: on the small fixture the packed kernel
-/// runs the transformer and the deep layers, faer the early ones.
+/// The forward with packed weights (the default kernel, and each packed kernel this CPU
+/// has) and with every product on faer's row-major path (`pack_weights = false`, which
+/// overrides `kernel`) give the same chunk: on the small fixture the packed kernel runs
+/// the transformer and the deep layers, faer the early ones.
 #[test]
 fn packed_and_row_major_weights_give_the_same_chunk() {
     let dir = plain("packed");
@@ -743,13 +760,69 @@ fn packed_and_row_major_weights_give_the_same_chunk() {
         images: &[&img],
     };
     let mut chunks = Vec::new();
-    for pack_weights in [true, false] {
-        let mut options = LoadOptions::default();
-        options.pack_weights = pack_weights;
+    let mut options = LoadOptions::default();
+    for kernel in available_kernels() {
+        options.kernel = kernel;
         let mut policy = ActPolicy::load_with(&dir, &options).unwrap();
         chunks.push(policy.predict(&obs).unwrap().positions_normalized.to_vec());
     }
-    let err = max_abs(&chunks[0], &chunks[1]);
-    assert!(err <= 1e-5, "{err}");
+    let mut policy = ActPolicy::load(&dir).unwrap();
+    assert_eq!(policy.kernel(), available_kernels()[0]);
+    chunks.push(policy.predict(&obs).unwrap().positions_normalized.to_vec());
+    for kernel in KERNELS {
+        options.pack_weights = false;
+        options.kernel = kernel;
+        let mut policy = ActPolicy::load_with(&dir, &options).unwrap();
+        assert_eq!(policy.kernel(), KernelChoice::Faer);
+        chunks.push(policy.predict(&obs).unwrap().positions_normalized.to_vec());
+    }
+    for other in &chunks[1..] {
+        let err = max_abs(&chunks[0], other);
+        assert!(err <= 1e-5, "{err}");
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// Forcing a kernel whose instructions the CPU lacks is an error at load naming the
+/// kernel and the missing feature; `Auto` and `Faer` load anywhere.
+#[test]
+fn a_forced_kernel_the_cpu_lacks_is_refused_at_load() {
+    let dir = plain("kernel");
+    for kernel in KERNELS {
+        let mut options = LoadOptions::default();
+        options.kernel = kernel;
+        match ActPolicy::load_with(&dir, &options) {
+            Ok(policy) => {
+                assert!(kernel.is_available());
+                assert_eq!(policy.kernel(), kernel);
+            }
+            Err(e) => {
+                assert!(!kernel.is_available());
+                eprintln!("{kernel:?}: {e}");
+                let ActError::Kernel {
+                    kernel: named,
+                    feature,
+                } = &e
+                else {
+                    panic!("{e:?}");
+                };
+                assert_eq!(*named, kernel);
+                let expected: &[&str] = match kernel {
+                    KernelChoice::Avx512 => &["avx512f"],
+                    _ => &["avx2", "fma"],
+                };
+                assert!(expected.contains(feature), "{feature}");
+                assert!(e.to_string().contains(feature));
+            }
+        }
+    }
+    assert!(KernelChoice::Auto.is_available() && KernelChoice::Faer.is_available());
+    let policy = ActPolicy::load(&dir).unwrap();
+    assert_ne!(policy.kernel(), KernelChoice::Auto);
+    #[cfg(target_arch = "x86_64")]
+    assert_eq!(
+        KernelChoice::Avx512.is_available(),
+        std::arch::is_x86_feature_detected!("avx512f")
+    );
     std::fs::remove_dir_all(dir).unwrap();
 }

@@ -26,14 +26,15 @@
 //! residual around it, and a final encoder LayerNorm), with ReLU or exact (erf) GELU
 //! feed-forward layers (`feedforward_activation`). It is pure Rust: the convolutions are NHWC GEMMs with frozen batch norm folded
 //! into the weights at load (Winograd F(4x4, 3x3) for the 3x3 stride-1 ones of layers
-//! 1–2, F(2x2, 3x3) for those of layers 3–4, im2col for the others). On x86-64 CPUs with AVX-512F the weights of every product they
-//! outweigh (the transformer, layers 3–4, the Winograd planes) are packed at load for
-//! an AVX-512 kernel that streams them once with the bias, residual and ReLU fused in;
-//! the other products, and all of them on other CPUs, are faer's, single-threaded. The
-//! forward splits the large products (above 2^20 multiply-adds), the attention heads
-//! and the elementwise passes between the calling thread and one worker thread the
-//! policy starts at load ([`ActPolicy::set_threads`]). After load a forward allocates
-//! nothing, on one thread or two.
+//! 1–2, F(2x2, 3x3) for those of layers 3–4, im2col for the others). On x86-64 CPUs with
+//! AVX-512F, or else AVX2 and FMA, the weights of every product they outweigh (the
+//! transformer, layers 3–4, the Winograd planes) are packed at load for a tile kernel
+//! for those instructions ([`KernelChoice`]) that streams them once with the bias,
+//! residual and ReLU fused in; the other products, and all of them on other CPUs, are
+//! faer's, single-threaded. The forward splits the large products (above 2^20
+//! multiply-adds), the attention heads and the elementwise passes between the calling
+//! thread and one worker thread the policy starts at load ([`ActPolicy::set_threads`]).
+//! After load a forward allocates nothing, on one thread or two.
 
 mod checkpoint;
 mod lanes;
@@ -52,6 +53,7 @@ pub use checkpoint::{
     NormMode,
 };
 use checkpoint::{TensorFile, processor_state_file};
+use packed::Kernel;
 use tonav_core::{ActionVelocity, ActionVelocityChunk, JointVector, TimeDelta, Timestamp};
 
 /// What went wrong loading a checkpoint or running the policy.
@@ -163,6 +165,14 @@ pub enum ActError {
     Thread {
         /// The OS error.
         message: String,
+    },
+    /// [`LoadOptions::kernel`] forces a kernel whose instructions this CPU lacks.
+    #[error("matrix kernel {kernel:?} needs the CPU feature `{feature}`, which this CPU lacks")]
+    Kernel {
+        /// The kernel asked for.
+        kernel: KernelChoice,
+        /// The first CPU feature it needs that is missing (`avx512f`, `avx2`, `fma`).
+        feature: &'static str,
     },
     /// The prediction does not fit the requested chunk type.
     #[error("chunk conversion: {message}")]
@@ -332,6 +342,7 @@ impl ChunkPrediction<'_> {
 pub struct ActPolicy {
     config: ActConfig,
     net: net::Network,
+    kernel: Kernel,
     state_norm: Affine,
     image_norm: Vec<Affine>,
     action_gain: Vec<f32>,
@@ -350,7 +361,63 @@ impl core::fmt::Debug for ActPolicy {
         f.debug_struct("ActPolicy")
             .field("config", &self.config)
             .field("velocity_head", &self.net.has_velocity_head())
+            .field("kernel", &self.kernel)
             .finish_non_exhaustive()
+    }
+}
+
+/// The matrix kernel a policy's products run on ([`LoadOptions::kernel`]).
+///
+/// The packed kernels multiply by weights packed at load into panels of their width
+/// (AVX-512F: 32 columns, AVX2 + FMA: 16), wherever the weights outweigh the
+/// activations; faer's matrix multiply runs the other products, and every product with
+/// [`KernelChoice::Faer`]. All give the same results to rounding.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum KernelChoice {
+    /// The fastest this CPU runs: [`KernelChoice::Avx512`] where it has AVX-512F, else
+    /// [`KernelChoice::Avx2`] where it has AVX2 and FMA, else [`KernelChoice::Faer`].
+    #[default]
+    Auto,
+    /// The AVX-512F kernel (x86-64).
+    Avx512,
+    /// The AVX2 + FMA kernel (x86-64).
+    Avx2,
+    /// faer's matrix multiply for every product, on row-major weights (any CPU).
+    Faer,
+}
+
+impl KernelChoice {
+    /// Whether this CPU runs the kernel (always for [`KernelChoice::Auto`] and
+    /// [`KernelChoice::Faer`]).
+    #[must_use]
+    pub fn is_available(self) -> bool {
+        self.resolve().is_ok()
+    }
+
+    /// The kernel this choice runs on this CPU, or the CPU feature it lacks.
+    fn resolve(self) -> Result<Kernel, ActError> {
+        let kernel = match self {
+            Self::Auto => return Ok(Kernel::best()),
+            Self::Avx512 => Kernel::Avx512,
+            Self::Avx2 => Kernel::Avx2,
+            Self::Faer => Kernel::Faer,
+        };
+        match kernel.missing_feature() {
+            None => Ok(kernel),
+            Some(feature) => Err(ActError::Kernel {
+                kernel: self,
+                feature,
+            }),
+        }
+    }
+
+    fn of(kernel: Kernel) -> Self {
+        match kernel {
+            Kernel::Avx512 => Self::Avx512,
+            Kernel::Avx2 => Self::Avx2,
+            Kernel::Faer => Self::Faer,
+        }
     }
 }
 
@@ -361,11 +428,16 @@ pub struct LoadOptions {
     /// Chunk step for finite-difference velocities (no velocity head); default 1/30 s,
     /// the paper's.
     pub step: TimeDelta,
-    /// Pack the weights that outweigh their activations for the AVX-512 kernel, where
-    /// the CPU has AVX-512F (default `true`). `false` runs every product through faer
-    /// on row-major weights, as on CPUs without AVX-512F: the same results to rounding,
-    /// slower.
+    /// Pack the weights that outweigh their activations for a packed kernel (default
+    /// `true`): the older switch, kept for compatibility. `false` means
+    /// [`KernelChoice::Faer`] whatever [`LoadOptions::kernel`] says (every product
+    /// through faer on row-major weights: the same results to rounding, slower); `true`
+    /// runs [`LoadOptions::kernel`].
     pub pack_weights: bool,
+    /// The matrix kernel (default [`KernelChoice::Auto`]: AVX-512F, else AVX2 + FMA,
+    /// else faer), when [`LoadOptions::pack_weights`] is `true`. Forcing a kernel the
+    /// CPU lacks is [`ActError::Kernel`] at load.
+    pub kernel: KernelChoice,
     /// Largest checkpoint file read (`model.safetensors`, the normaliser files), bytes;
     /// a larger one is refused before it is read ([`ActError::TooLarge`]). Default
     /// 4 GiB (LeRobot's full-size ACT is about 210 MB).
@@ -377,6 +449,7 @@ impl Default for LoadOptions {
         Self {
             step: TimeDelta::from_nanos(33_333_333),
             pack_weights: true,
+            kernel: KernelChoice::Auto,
             max_file_bytes: 4 << 30,
         }
     }
@@ -410,24 +483,31 @@ impl ActPolicy {
     /// As [`ActPolicy::load`], with [`LoadOptions`].
     ///
     /// ```no_run
-    /// use tonav_policy::act::{ActPolicy, LoadOptions};
+    /// use tonav_policy::act::{ActPolicy, KernelChoice, LoadOptions};
     ///
-    /// // Every product through faer, as on a CPU without AVX-512F.
+    /// // The AVX2 kernel, as on a CPU with AVX2 but not AVX-512F.
     /// let mut options = LoadOptions::default();
-    /// options.pack_weights = false;
+    /// options.kernel = KernelChoice::Avx2;
     /// let policy = ActPolicy::load_with("pretrained_model".as_ref(), &options)?;
+    /// assert_eq!(policy.kernel(), KernelChoice::Avx2);
     /// # Ok::<(), tonav_policy::act::ActError>(())
     /// ```
     ///
     /// # Errors
-    /// As [`ActPolicy::load_with_step`].
+    /// As [`ActPolicy::load_with_step`]; [`ActError::Kernel`] if
+    /// [`LoadOptions::kernel`] forces a kernel this CPU lacks.
     pub fn load_with(dir: &Path, options: &LoadOptions) -> Result<Self, ActError> {
-        let (step, pack) = (options.step, options.pack_weights);
+        let step = options.step;
         if !step.is_positive() {
             return Err(ActError::Chunk {
                 message: format!("step {} s is not positive", step.as_secs_f64()),
             });
         }
+        let kernel = if options.pack_weights {
+            options.kernel.resolve()?
+        } else {
+            Kernel::Faer
+        };
         let cfg_path = dir.join("config.json");
         let text = std::fs::read_to_string(&cfg_path).map_err(|e| ActError::Io {
             file: cfg_path,
@@ -445,7 +525,7 @@ impl ActPolicy {
         let limit = options.max_file_bytes;
         let mut tensors = TensorFile::read(&model_path, limit)?;
         let threads = std::thread::available_parallelism().map_or(1, usize::from);
-        let net = net::Network::load(&config, transformer, &mut tensors, threads.min(2), pack)?;
+        let net = net::Network::load(&config, transformer, &mut tensors, threads.min(2), kernel)?;
         if let Some(key) = tensors
             .tensors
             .keys()
@@ -495,6 +575,7 @@ impl ActPolicy {
             velocities: vec![0.0; config.chunk_size * config.action_dim],
             config,
             net,
+            kernel,
             state_norm,
             image_norm,
             action_gain,
@@ -524,6 +605,13 @@ impl ActPolicy {
     #[must_use]
     pub fn config(&self) -> &ActConfig {
         &self.config
+    }
+
+    /// The matrix kernel the products run on, as decided at load (never
+    /// [`KernelChoice::Auto`]).
+    #[must_use]
+    pub fn kernel(&self) -> KernelChoice {
+        KernelChoice::of(self.kernel)
     }
 
     /// Whether the checkpoint has a velocity head.

@@ -2,8 +2,8 @@
 //! into the convolutions (Winograd for the 3x3 stride-1 ones, im2col GEMMs for the
 //! others), then the transformer (post-norm or pre-norm, ReLU or GELU feed-forward) on
 //! row-major tokens. Every matrix product
-//! runs on one thread, through the layer's [`Weights`] (packed for the AVX-512 kernel or
-//! row-major for faer); the forward splits the large ones (and the attention heads,
+//! runs on one thread, through the layer's [`Weights`] (packed for the AVX-512 or AVX2
+//! tile kernel, or row-major for faer); the forward splits the large ones (and the attention heads,
 //! LayerNorm rows, pooling) between the two threads of its [`Team`], and fuses bias,
 //! residual and ReLU into each thread's part.
 
@@ -13,7 +13,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 use super::ActError;
 use super::checkpoint::{ActConfig, Activation, TensorFile, Transformer};
 use super::lanes::{self, vectorised};
-use super::packed::{Epilogue, Weights, WeightsRef};
+use super::packed::{Epilogue, Kernel, Weights, WeightsRef};
 use super::team::Team;
 use super::winograd::{self, Winograd};
 
@@ -36,7 +36,7 @@ fn clean_upper() {
 }
 
 /// A split of `0..n` near the middle, on a multiple of 32 (two AVX-512 registers of
-/// f32: one packed weight panel).
+/// f32: one AVX-512 weight panel, two AVX2 ones).
 fn split(n: usize) -> usize {
     ((n / 2 + 16) / 32 * 32).min(n)
 }
@@ -136,7 +136,7 @@ impl Conv {
         (conv, bn): (&str, &str),
         (cout, cin, k, stride, pad): (usize, usize, usize, usize, usize),
         in_hw: (usize, usize),
-        pack: bool,
+        kernel: Kernel,
     ) -> Result<Self, ActError> {
         let w = t.take(&format!("{conv}.weight"), &[cout, cin, k, k])?;
         let gamma = t.take(&format!("{bn}.weight"), &[cout])?;
@@ -163,13 +163,13 @@ impl Conv {
         let lanes = |c: usize| c.is_multiple_of(winograd::LANES);
         let (h, w) = in_hw;
         let winograd = (k == 3 && stride == 1 && pad == 1 && lanes(cin) && lanes(cout))
-            .then(|| Winograd::new(&packed, (cin, cout), (h, w), pack));
+            .then(|| Winograd::new(&packed, (cin, cout), (h, w), kernel));
         let rows = ((h + 2 * pad - k) / stride + 1) * ((w + 2 * pad - k) / stride + 1);
         let kk = k * k * cin;
         let w = if winograd.is_some() {
-            Weights::new(Vec::new(), 0, 0, 0, false)
+            Weights::new(Vec::new(), 0, 0, 0, Kernel::Faer)
         } else {
-            Weights::new(packed, kk, cout, rows, pack)
+            Weights::new(packed, kk, cout, rows, kernel)
         };
         Ok(Self {
             cin,
@@ -315,10 +315,10 @@ struct Backbone {
 
 impl Backbone {
     /// The trunk for `(h, w)` images (the size decides each layer's weight form).
-    fn load(t: &mut TensorFile, (h, w): (usize, usize), pack: bool) -> Result<Self, ActError> {
+    fn load(t: &mut TensorFile, (h, w): (usize, usize), kernel: Kernel) -> Result<Self, ActError> {
         let p = "model.backbone";
         let (bn1, conv1) = (format!("{p}.bn1"), format!("{p}.conv1"));
-        let stem = Conv::load(t, (&conv1, &bn1), (64, 3, 7, 2, 3), (h, w), pack)?;
+        let stem = Conv::load(t, (&conv1, &bn1), (64, 3, 7, 2, 3), (h, w), kernel)?;
         let mut hw = stem.out_size(h, w);
         hw = ((hw.0 + 2 - 3) / 2 + 1, (hw.1 + 2 - 3) / 2 + 1);
         let mut blocks = Vec::new();
@@ -328,13 +328,13 @@ impl Backbone {
                 let stride = if layer > 1 && i == 0 { 2 } else { 1 };
                 let b = format!("{p}.layer{layer}.{i}");
                 let (c1, n1) = (format!("{b}.conv1"), format!("{b}.bn1"));
-                let conv1 = Conv::load(t, (&c1, &n1), (cout, cin, 3, stride, 1), hw, pack)?;
+                let conv1 = Conv::load(t, (&c1, &n1), (cout, cin, 3, stride, 1), hw, kernel)?;
                 let mid = conv1.out_size(hw.0, hw.1);
                 let (c2, n2) = (format!("{b}.conv2"), format!("{b}.bn2"));
-                let conv2 = Conv::load(t, (&c2, &n2), (cout, cout, 3, 1, 1), mid, pack)?;
+                let conv2 = Conv::load(t, (&c2, &n2), (cout, cout, 3, 1, 1), mid, kernel)?;
                 let down = if stride == 2 {
                     let (cd, nd) = (format!("{b}.downsample.0"), format!("{b}.downsample.1"));
-                    Some(Conv::load(t, (&cd, &nd), (cout, cin, 1, 2, 0), hw, pack)?)
+                    Some(Conv::load(t, (&cd, &nd), (cout, cin, 1, 2, 0), hw, kernel)?)
                 } else {
                     None
                 };
@@ -372,7 +372,7 @@ impl Linear {
         name: &str,
         (n_out, n_in): (usize, usize),
         rows: usize,
-        pack: bool,
+        kernel: Kernel,
     ) -> Result<Self, ActError> {
         let w = t.take(&format!("{name}.weight"), &[n_out, n_in])?;
         Ok(Self::new(
@@ -380,14 +380,20 @@ impl Linear {
             t.take(&format!("{name}.bias"), &[n_out])?,
             (n_out, n_in),
             rows,
-            pack,
+            kernel,
         ))
     }
 
     /// From a PyTorch weight `[n_out, n_in]` (row-major) and bias.
-    fn new(w: &[f32], b: Vec<f32>, (n_out, n_in): (usize, usize), rows: usize, pack: bool) -> Self {
+    fn new(
+        w: &[f32],
+        b: Vec<f32>,
+        (n_out, n_in): (usize, usize),
+        rows: usize,
+        kernel: Kernel,
+    ) -> Self {
         Self {
-            w: Weights::new(transposed(w, n_out, n_in), n_in, n_out, rows, pack),
+            w: Weights::new(transposed(w, n_out, n_in), n_in, n_out, rows, kernel),
             b,
             n_in,
             n_out,
@@ -520,11 +526,11 @@ impl FeedForward {
         (d, ff): (usize, usize),
         rows: usize,
         activation: Activation,
-        pack: bool,
+        kernel: Kernel,
     ) -> Result<Self, ActError> {
         Ok(Self {
-            lin1: Linear::load(t, &format!("{p}.linear1"), (ff, d), rows, pack)?,
-            lin2: Linear::load(t, &format!("{p}.linear2"), (d, ff), rows, pack)?,
+            lin1: Linear::load(t, &format!("{p}.linear1"), (ff, d), rows, kernel)?,
+            lin2: Linear::load(t, &format!("{p}.linear2"), (d, ff), rows, kernel)?,
             activation,
         })
     }
@@ -639,7 +645,7 @@ impl Attention {
         (d, heads): (usize, usize),
         (q_pos, sq): (&[f32], usize),
         kv: Option<(&[f32], usize)>,
-        pack: bool,
+        kernel: Kernel,
     ) -> Result<Self, ActError> {
         let w = transposed(
             &t.take(&format!("{name}.in_proj_weight"), &[3 * d, d])?,
@@ -669,10 +675,10 @@ impl Attention {
         };
         let rows = kv.map_or(sq, |(_, sk)| sk);
         Ok(Self {
-            in_w: Weights::new(w, d, 3 * d, rows, pack),
+            in_w: Weights::new(w, d, 3 * d, rows, kernel),
             q_add,
             kv_add,
-            out: Linear::load(t, &format!("{name}.out_proj"), (d, d), sq, pack)?,
+            out: Linear::load(t, &format!("{name}.out_proj"), (d, d), sq, kernel)?,
             d,
             heads,
         })
@@ -841,30 +847,41 @@ impl Network {
     /// The network of `cfg` and `transformer` with the weights taken from `t`,
     /// computing on `threads` threads (see [`Team::new`]).
     ///
-    /// With `pack`, the weights of the products they dominate are packed for the
-    /// AVX-512 kernel where the CPU has it (see [`Weights::new`]); without, every
-    /// product is faer's.
+    /// With a packed `kernel` (AVX-512 or AVX2, which the CPU must have), the weights of
+    /// the products they dominate are packed for it (see [`Weights::new`]); with
+    /// [`Kernel::Faer`], every product is faer's.
     pub(crate) fn load(
         cfg: &ActConfig,
         transformer: Transformer,
         t: &mut TensorFile,
         threads: usize,
-        pack: bool,
+        kernel: Kernel,
     ) -> Result<Self, ActError> {
         let (d, ff, a) = (cfg.dim_model, cfg.dim_feedforward, cfg.action_dim);
         let cam = &cfg.cameras[0];
-        let backbone = Backbone::load(t, (cam.height, cam.width), pack)?;
+        let backbone = Backbone::load(t, (cam.height, cam.width), kernel)?;
         let (fh, fw) = backbone.feature_hw(cam.height, cam.width);
         let (tokens, chunk) = (2 + fh * fw * cfg.cameras.len(), cfg.chunk_size);
         let proj_w = t.take("model.encoder_img_feat_input_proj.weight", &[d, 512, 1, 1])?;
         let proj_b = t.take("model.encoder_img_feat_input_proj.bias", &[d])?;
-        let img_proj = Linear::new(&proj_w, proj_b, (d, 512), fh * fw, pack);
+        let img_proj = Linear::new(&proj_w, proj_b, (d, 512), fh * fw, kernel);
         // Latent input is zeros at inference: its token is the projection's bias.
         let latent_in = (d, cfg.latent_dim);
-        let latent = Linear::load(t, "model.encoder_latent_input_proj", latent_in, 1, false)?;
+        let latent = Linear::load(
+            t,
+            "model.encoder_latent_input_proj",
+            latent_in,
+            1,
+            Kernel::Faer,
+        )?;
         let state_in = (d, cfg.state_dim);
-        let state_proj =
-            Linear::load(t, "model.encoder_robot_state_input_proj", state_in, 1, pack)?;
+        let state_proj = Linear::load(
+            t,
+            "model.encoder_robot_state_input_proj",
+            state_in,
+            1,
+            kernel,
+        )?;
         let pos_1d = t.take("model.encoder_1d_feature_pos_embed.weight", &[2, d])?;
         let pos = encoder_pos(&pos_1d, cfg.cameras.len(), (fh, fw), d);
         let query_pos = t.take("model.decoder_pos_embed.weight", &[chunk, d])?;
@@ -880,9 +897,9 @@ impl Network {
                     heads,
                     (&pos, tokens),
                     None,
-                    pack,
+                    kernel,
                 )?,
-                ffn: FeedForward::load(t, &p, (d, ff), tokens, act, pack)?,
+                ffn: FeedForward::load(t, &p, (d, ff), tokens, act, kernel)?,
                 norm1: Norm::load(t, &format!("{p}.norm1"), d)?,
                 norm2: Norm::load(t, &format!("{p}.norm2"), d)?,
             });
@@ -902,7 +919,7 @@ impl Network {
                     heads,
                     (&query_pos, chunk),
                     None,
-                    pack,
+                    kernel,
                 )?,
                 cross_attn: Attention::load(
                     t,
@@ -910,16 +927,16 @@ impl Network {
                     heads,
                     (&query_pos, chunk),
                     Some((&pos, tokens)),
-                    pack,
+                    kernel,
                 )?,
-                ffn: FeedForward::load(t, &p, (d, ff), chunk, act, pack)?,
+                ffn: FeedForward::load(t, &p, (d, ff), chunk, act, kernel)?,
                 norm1: Norm::load(t, &format!("{p}.norm1"), d)?,
                 norm2: Norm::load(t, &format!("{p}.norm2"), d)?,
                 norm3: Norm::load(t, &format!("{p}.norm3"), d)?,
             });
         }
         let decoder_norm = Norm::load(t, "model.decoder.norm", d)?;
-        let action_head = Linear::load(t, "model.action_head", (a, d), chunk, pack)?;
+        let action_head = Linear::load(t, "model.action_head", (a, d), chunk, kernel)?;
         // An `act_velocity` checkpoint declares its head (its tensors are then required,
         // or refused as unexpected); a plain `act` one has it where its tensors are.
         let has_head = cfg.velocity_head.unwrap_or_else(|| {
@@ -927,7 +944,13 @@ impl Network {
                 || t.tensors.contains_key("model.velocity_head.bias")
         });
         let velocity_head = if has_head {
-            Some(Linear::load(t, "model.velocity_head", (a, d), chunk, pack)?)
+            Some(Linear::load(
+                t,
+                "model.velocity_head",
+                (a, d),
+                chunk,
+                kernel,
+            )?)
         } else {
             None
         };

@@ -17,7 +17,7 @@ use faer::{MatMut, MatRef};
 
 use super::lanes::vectorised;
 use super::net::grow;
-use super::packed::{Epilogue, Weights};
+use super::packed::{Epilogue, Kernel, Weights};
 use super::team::Team;
 
 /// Channels handled together by the transforms (one AVX-512 register of f32).
@@ -141,12 +141,12 @@ impl Winograd {
     /// From im2col-packed weights `w[(ky * 3 + kx) * cin + c][cout]`; `cin` and `cout`
     /// must be multiples of [`LANES`]; `(h, w)` is the map it runs on (its size picks
     /// the tiling, and its tiles per product are the `rows` of [`Weights::new`], with
-    /// `pack`).
+    /// `kernel`).
     pub(super) fn new(
         w: &[f32],
         (cin, cout): (usize, usize),
         (h, width): (usize, usize),
-        pack: bool,
+        kernel: Kernel,
     ) -> Self {
         const G2: [[f64; 3]; 4] = [
             [1.0, 0.0, 0.0],
@@ -197,7 +197,7 @@ impl Winograd {
         };
         wg.u = u
             .chunks_exact(cin * cout)
-            .map(|plane| Weights::new(plane.to_vec(), cin, cout, rows, pack))
+            .map(|plane| Weights::new(plane.to_vec(), cin, cout, rows, kernel))
             .collect();
         wg
     }
@@ -556,7 +556,7 @@ fn output(
 
 #[cfg(test)]
 mod tests {
-    use super::Winograd;
+    use super::{Kernel, Winograd};
     use crate::act::team::Team;
     use crate::act::test_values::values;
 
@@ -602,13 +602,12 @@ mod tests {
         let bias = values(co, 2);
         let mut worst = [0.0_f32; 2];
         // (0, 0) picks F(2x2, 3x3), (64, 64) F(4x4, 3x3); either runs on any map.
-        for (pack, picks) in [
-            (false, (0, 0)),
-            (true, (0, 0)),
-            (false, (64, 64)),
-            (true, (64, 64)),
-        ] {
-            let wg = Winograd::new(&wt, (ci, co), picks, pack);
+        let kernels = Kernel::ALL
+            .into_iter()
+            .filter(|k| k.missing_feature().is_none());
+        let picks = [(0, 0), (64, 64)];
+        for (kernel, picks) in kernels.flat_map(|k| picks.map(|p| (k, p))) {
+            let wg = Winograd::new(&wt, (ci, co), picks, kernel);
             assert_eq!(wg.m, if picks.0 == 0 { 2 } else { 4 });
             for (h, w) in [(1, 1), (2, 3), (7, 5), (8, 10), (15, 20), (33, 34)] {
                 let x = values(h * w * ci, 3);
@@ -639,7 +638,7 @@ mod tests {
                     let tol = if wg.m == 2 { 1e-5 } else { 4e-5 };
                     assert!(
                         err < tol,
-                        "{h}x{w}, {threads} thread(s), pack {pack}, m {}: {err}",
+                        "{h}x{w}, {threads} thread(s), {kernel:?}, m {}: {err}",
                         wg.m
                     );
                     worst[wg.m / 4] = worst[wg.m / 4].max(err);

@@ -12,6 +12,26 @@
 use std::path::{Path, PathBuf};
 
 use serde_json::Value;
+use tonav_policy::act::KernelChoice;
+
+/// The matrix kernels, each forced in turn by the tests and the benchmark.
+pub const KERNELS: [KernelChoice; 3] =
+    [KernelChoice::Avx512, KernelChoice::Avx2, KernelChoice::Faer];
+
+/// The kernels this CPU runs, forced (faer's always; AVX2 and AVX-512 where it has
+/// them). Prints the ones it skips.
+pub fn available_kernels() -> Vec<KernelChoice> {
+    KERNELS
+        .into_iter()
+        .filter(|k| {
+            let ok = k.is_available();
+            if !ok {
+                eprintln!("kernel {k:?}: not on this CPU, skipped");
+            }
+            ok
+        })
+        .collect()
+}
 
 /// The small-config fixture (dim 32, 64x96 image, chunk 10).
 pub const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/act_fixture");
