@@ -1,13 +1,15 @@
 //! ACT forward on the paper-size model (one 3x240x320 camera, 14-dim state and action,
-//! chunk 30, dim 512, FFN 3200, 4 + 1 layers): ms per forward, FLOP count, GFLOP/s.
+//! chunk 30, dim 512, FFN 3200, 4 + 1 layers): ms per forward, FLOP count, GFLOP/s, for
+//! each matrix kernel (`LoadOptions::kernel` forced: the packed AVX-512 kernel, the
+//! packed AVX2 kernel, faer's matrix multiply for every product) on two threads and on
+//! one (`ActPolicy::set_threads`), and the ratios AVX2 / AVX-512 (issue 21 target: at
+//! most 1.3) and AVX2 / faer (target: below 1). A kernel the CPU lacks prints `n/a`.
 //!
 //! The weights are the deterministic fixture weights (rebuilt into a LeRobot checkpoint
-//! directory in the temp dir), the input the fixture's observation. Two baselines run in
-//! the same process: the same forward with every product on faer's row-major path
-//! (`LoadOptions::pack_weights = false`, what CPUs without AVX-512F run), and on the
-//! calling thread alone (`ActPolicy::set_threads(1)`); the printed ratios are the gains
-//! from the packed AVX-512 kernel and from the worker thread. The PyTorch / ONNX Runtime
-//! figures of issue 7 are quoted, not measured here.
+//! directory in the temp dir), the input the fixture's observation. The kernels are
+//! timed in interleaved rounds, so that load from other processes on a shared machine
+//! falls on all of them alike. The PyTorch / ONNX Runtime figures of issue 7 are quoted,
+//! not measured here.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, missing_docs)]
 
 #[path = "../tests/act_common/mod.rs"]
@@ -16,7 +18,7 @@ mod act_common;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use tonav_policy::act::{ActPolicy, LoadOptions, Observation};
+use tonav_policy::act::{ActPolicy, KernelChoice, LoadOptions, Observation};
 
 /// User + system CPU time of this process so far, s (Linux `/proc/self/stat`, in clock
 /// ticks of 1/100 s); `None` elsewhere. Less sensitive than wall time to other
@@ -32,10 +34,10 @@ fn fmt_ms(ms: Option<f64>) -> String {
     ms.map_or_else(|| "n/a".into(), |v| format!("{v:.1}"))
 }
 
-/// Median and best wall ms of `n` forwards, and CPU ms per forward over them.
-fn time_ms(policy: &mut ActPolicy, obs: &Observation<'_>, n: usize) -> (f64, f64, Option<f64>) {
+/// Wall ms of each of `n` forwards, and CPU ms per forward over them.
+fn time_ms(policy: &mut ActPolicy, obs: &Observation<'_>, n: usize) -> (Vec<f64>, Option<f64>) {
     let cpu0 = cpu_seconds();
-    let mut t: Vec<f64> = (0..n)
+    let t: Vec<f64> = (0..n)
         .map(|_| {
             let start = Instant::now();
             std::hint::black_box(policy.predict(obs).unwrap().positions[0]);
@@ -45,8 +47,19 @@ fn time_ms(policy: &mut ActPolicy, obs: &Observation<'_>, n: usize) -> (f64, f64
     let cpu = cpu0
         .zip(cpu_seconds())
         .map(|(a, b)| (b - a) * 1e3 / n as f64);
-    t.sort_by(f64::total_cmp);
-    (t[n / 2], t[0], cpu)
+    (t, cpu)
+}
+
+/// Rounds of interleaved timing, and forwards per kernel per round, on 2 and 1 threads.
+const ROUNDS: usize = 3;
+const PER_ROUND: [usize; 2] = [11, 5];
+
+/// One kernel's timings on (2, 1) threads: (median ms, best ms, CPU ms per forward).
+type Timings = [(f64, f64, Option<f64>); 2];
+
+fn ratio(a: Option<f64>, b: Option<f64>) -> String {
+    a.zip(b)
+        .map_or_else(|| "n/a".into(), |(a, b)| format!("{:.2}x", a / b))
 }
 
 fn bench(c: &mut Criterion) {
@@ -57,7 +70,6 @@ fn bench(c: &mut Criterion) {
         None,
         |_| {},
     );
-    let mut policy = ActPolicy::load(&dir).unwrap();
     let r = act_common::reference(act_common::FIXTURE_FULL);
     let (state, img) = act_common::observation(&r);
     let images = [img.as_slice()];
@@ -65,45 +77,116 @@ fn bench(c: &mut Criterion) {
         state: &state,
         images: &images,
     };
-    let flops = policy.flops_per_forward() as f64;
     let load = || {
         std::fs::read_to_string("/proc/loadavg")
             .unwrap_or_default()
             .trim()
             .to_owned()
     };
+    let mut policies: Vec<(KernelChoice, Option<ActPolicy>)> = act_common::KERNELS
+        .into_iter()
+        .map(|kernel| {
+            let mut options = LoadOptions::default();
+            options.kernel = kernel;
+            let policy = ActPolicy::load_with(&dir, &options).ok();
+            if let Some(p) = &policy {
+                assert_eq!(p.kernel(), kernel);
+            }
+            (kernel, policy)
+        })
+        .collect();
+    let flops = policies
+        .iter()
+        .find_map(|(_, p)| p.as_ref())
+        .map_or(0.0, |p| p.flops_per_forward() as f64);
     let load_before = load();
-    policy.set_threads(2).unwrap();
-    let threads = policy.threads();
-    let (ms, best, cpu) = time_ms(&mut policy, &obs, 31);
-    policy.set_threads(1).unwrap();
-    let (ms_1t, best_1t, cpu_1t) = time_ms(&mut policy, &obs, 15);
-    policy.set_threads(2).unwrap();
-    let mut options = LoadOptions::default();
-    options.pack_weights = false;
-    let mut faer_only = ActPolicy::load_with(&dir, &options).unwrap();
-    faer_only.set_threads(threads).unwrap();
-    let (ms_faer, best_faer, cpu_faer) = time_ms(&mut faer_only, &obs, 31);
-    drop(faer_only);
+    // Wall ms of every forward, per kernel and thread count; CPU ms per forward.
+    let mut walls = vec![[Vec::new(), Vec::new()]; policies.len()];
+    let mut cpus = vec![[Vec::new(), Vec::new()]; policies.len()];
+    for (t, threads) in [2, 1].into_iter().enumerate() {
+        for (_, policy) in &mut policies {
+            if let Some(p) = policy {
+                p.set_threads(threads).unwrap();
+                assert_eq!(p.threads(), threads);
+            }
+        }
+        for _ in 0..ROUNDS {
+            for (i, (_, policy)) in policies.iter_mut().enumerate() {
+                if let Some(p) = policy {
+                    let (w, cpu) = time_ms(p, &obs, PER_ROUND[t]);
+                    walls[i][t].extend(w);
+                    cpus[i][t].extend(cpu);
+                }
+            }
+        }
+    }
+    let load_after = load();
+    let timings: Vec<Option<Timings>> = policies
+        .iter()
+        .enumerate()
+        .map(|(i, (_, p))| {
+            p.as_ref().map(|_| {
+                core::array::from_fn(|t| {
+                    let mut w = walls[i][t].clone();
+                    w.sort_by(f64::total_cmp);
+                    let cpu = (!cpus[i][t].is_empty())
+                        .then(|| cpus[i][t].iter().sum::<f64>() / cpus[i][t].len() as f64);
+                    (w[w.len() / 2], w[0], cpu)
+                })
+            })
+        })
+        .collect();
     println!(
-        "act full-size forward: {:.3} GFLOP; {threads} threads: median {ms:.1} ms of 31 = \
-         {:.1} GFLOP/s, best {best:.1} ms (CPU {} ms/forward); baseline faer only, \
-         {threads} threads: median {ms_faer:.1} ms of 31 = {:.1} GFLOP/s, best \
-         {best_faer:.1} ms (CPU {} ms/forward), ratio {:.2}x; baseline 1 thread: median \
-         {ms_1t:.1} ms of 15 = {:.1} GFLOP/s, best {best_1t:.1} ms (CPU {} ms/forward), \
-         ratio {:.2}x; loadavg before {load_before}, after {}; \
-         issue 7 target 35 ms (ONNX Runtime), PyTorch eager 55-64 ms (quoted)",
+        "act full-size forward: {:.3} GFLOP; median of {} forwards on 2 threads, {} on 1, \
+         kernels interleaved; loadavg before {load_before}, after {load_after}",
         flops * 1e-9,
-        flops / ms * 1e-6,
-        fmt_ms(cpu),
-        flops / ms_faer * 1e-6,
-        fmt_ms(cpu_faer),
-        ms_faer / ms,
-        flops / ms_1t * 1e-6,
-        fmt_ms(cpu_1t),
-        ms_1t / ms,
-        load(),
+        ROUNDS * PER_ROUND[0],
+        ROUNDS * PER_ROUND[1],
     );
+    println!(
+        "{:<8} | {:>9} {:>8} {:>9} {:>8} | {:>9} {:>8} {:>9} {:>8}",
+        "kernel", "2t ms", "best", "CPU ms", "GFLOP/s", "1t ms", "best", "CPU ms", "GFLOP/s"
+    );
+    for ((kernel, _), t) in policies.iter().zip(&timings) {
+        let name = format!("{kernel:?}");
+        match t {
+            Some(t) => {
+                let cols: Vec<String> = t
+                    .iter()
+                    .map(|&(ms, best, cpu)| {
+                        format!(
+                            "{ms:>9.1} {best:>8.1} {:>9} {:>8.1}",
+                            fmt_ms(cpu),
+                            flops / ms * 1e-6
+                        )
+                    })
+                    .collect();
+                println!("{name:<8} | {} | {}", cols[0], cols[1]);
+            }
+            None => println!("{name:<8} | n/a: not on this CPU"),
+        }
+    }
+    let median = |kernel: KernelChoice, t: usize| {
+        policies
+            .iter()
+            .zip(&timings)
+            .find(|((k, _), _)| *k == kernel)
+            .and_then(|(_, tm)| tm.map(|tm| tm[t].0))
+    };
+    let (avx512, avx2, faer) = (KernelChoice::Avx512, KernelChoice::Avx2, KernelChoice::Faer);
+    println!(
+        "ratios of medians: AVX2 / AVX-512 {} (2 threads), {} (1 thread), target <= 1.3x; \
+         AVX2 / faer {} (2 threads), {} (1 thread), target < 1x; 1 thread / 2 threads \
+         (AVX2) {}; issue 7 target 35 ms (ONNX Runtime), PyTorch eager 55-64 ms (quoted)",
+        ratio(median(avx2, 0), median(avx512, 0)),
+        ratio(median(avx2, 1), median(avx512, 1)),
+        ratio(median(avx2, 0), median(faer, 0)),
+        ratio(median(avx2, 1), median(faer, 1)),
+        ratio(median(avx2, 1), median(avx2, 0)),
+    );
+    drop(policies);
+    let mut policy = ActPolicy::load(&dir).unwrap();
+    policy.set_threads(2).unwrap();
     c.bench_function("act_forward_full_size", |b| {
         b.iter(|| std::hint::black_box(policy.predict(&obs).unwrap().positions[0]));
     });
