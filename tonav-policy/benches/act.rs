@@ -50,9 +50,10 @@ fn time_ms(policy: &mut ActPolicy, obs: &Observation<'_>, n: usize) -> (Vec<f64>
     (t, cpu)
 }
 
-/// Rounds of interleaved timing, and forwards per kernel per round, on 2 and 1 threads.
-const ROUNDS: usize = 3;
-const PER_ROUND: [usize; 2] = [11, 5];
+/// Rounds of interleaved timing, and forwards per kernel per round, on 2 and 1 threads:
+/// short turns, so that a burst of load from other processes falls on every kernel.
+const ROUNDS: usize = 16;
+const PER_ROUND: [usize; 2] = [2, 1];
 
 /// One kernel's timings on (2, 1) threads: (median ms, best ms, CPU ms per forward).
 type Timings = [(f64, f64, Option<f64>); 2];
