@@ -212,11 +212,55 @@ fn a_configuration_file_written_by_0_1_reads_and_is_written_the_same() {
         "/tests/data/mission_config_written_by_0.1.toml"
     );
     let old = std::fs::read_to_string(path).unwrap();
+    let read = MissionConfig::from_path(path).unwrap();
+    // 0.1 wrote the paper's gains explicitly: they still mean exactly that.
     assert_eq!(
-        MissionConfig::from_path(path).unwrap(),
-        MissionConfig::default()
+        (read.manipulation.kp, read.manipulation.kd),
+        (Some(8.0), Some(0.1))
     );
-    assert_eq!(MissionConfig::default().to_toml_string().unwrap(), old);
+    let mut default = MissionConfig::default();
+    default.manipulation.kp = Some(8.0);
+    default.manipulation.kd = Some(0.1);
+    assert_eq!(read, default);
+    // Today's default leaves the gains to the task; otherwise the text is the same.
+    let without_gains: String = old
+        .lines()
+        .filter(|l| !l.starts_with("kp = ") && !l.starts_with("kd = "))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_eq!(
+        MissionConfig::default().to_toml_string().unwrap(),
+        without_gains
+    );
+}
+
+/// A scenario's `manipulation.kp` / `kd` (the gains its trajectory was made for) are the
+/// mission's unless the configuration sets its own (they used to be ignored).
+#[test]
+fn the_scenarios_replay_gains_are_used_unless_the_configuration_sets_them() {
+    let m = MissionConfig::default().manipulation;
+    assert_eq!(m.effective_gains(None), (8.0, 0.1));
+    assert_eq!(m.effective_gains(Some((20.0, 0.3))), (20.0, 0.3));
+    let mut set = m.clone();
+    set.kd = Some(0.0);
+    assert_eq!(set.effective_gains(Some((20.0, 0.3))), (20.0, 0.0));
+    // In a run: the progress line of the manipulation names the scenario's gains.
+    let mut sc = scenario("drawer.toml");
+    sc.manipulation.kp = 20.0;
+    let mut lines = Vec::new();
+    let run = run_scenario(
+        &sc,
+        &MissionConfig::default(),
+        &SimRunOptions::default(),
+        &mut |_, l: &str| lines.push(l.to_owned()),
+        &AtomicBool::new(false),
+    )
+    .unwrap();
+    assert!(run.report.navigation_success);
+    assert!(
+        lines.iter().any(|l| l.contains("kp 20 kd 0.1")),
+        "{lines:#?}"
+    );
 }
 
 #[test]
@@ -224,7 +268,7 @@ fn configuration_round_trips_and_bad_fields_are_named() {
     let c = MissionConfig::default();
     let text = c.to_toml_string().unwrap();
     assert_eq!(MissionConfig::from_toml_str(&text).unwrap(), c);
-    let bad = text.replace("kp = 8.0", "kp = -1.0");
+    let bad = text.replace("[manipulation]\n", "[manipulation]\nkp = -1.0\n");
     let err = MissionConfig::from_toml_str(&bad).unwrap_err().to_string();
     assert!(err.contains("manipulation.kp"), "{err}");
     let err = MissionConfig::from_toml_str("[approach]\nstandoff = 1.0\n")
@@ -238,9 +282,9 @@ fn configuration_round_trips_and_bad_fields_are_named() {
     // Gains the Piper's MIT frame cannot carry are refused at load (they used to pass
     // `config --check` and abort the mission after the approach).
     let mut big_kp = MissionConfig::default();
-    big_kp.manipulation.kp = 1e9;
+    big_kp.manipulation.kp = Some(1e9);
     let mut big_kd = MissionConfig::default();
-    big_kd.manipulation.kd = 6.0;
+    big_kd.manipulation.kd = Some(6.0);
     for (c, field) in [(big_kp, "manipulation.kp"), (big_kd, "manipulation.kd")] {
         let err = MissionConfig::from_toml_str(&c.to_toml_string().unwrap())
             .unwrap_err()

@@ -84,7 +84,7 @@ impl AblationVariant {
             Self::DelayUncompensated => config.filter.delay_mode = DelaySetting::Uncompensated,
             Self::SafetyOff => config.safety.enabled = false,
             Self::PositionOnly => {
-                config.manipulation.kd = 0.0;
+                config.manipulation.kd = Some(0.0);
                 config.manipulation.velocity_term = false;
             }
         }

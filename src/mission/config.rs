@@ -473,11 +473,15 @@ impl SafetySettings {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ManipulationSettings {
-    /// Position gain on every joint, N·m/rad. Default 8 (the paper's).
-    pub kp: f64,
-    /// Velocity gain on every joint, N·m·s/rad. Default 0.1 (the paper's; 0 is the
-    /// position-only baseline).
-    pub kd: f64,
+    /// Position gain on every joint, N·m/rad. `None` (omit): the task's (a scenario's
+    /// `manipulation.kp`, the gain its trajectory was made for), else 8 (the paper's).
+    /// A value here wins over the task's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kp: Option<f64>,
+    /// Velocity gain on every joint, N·m·s/rad. `None` (omit): the task's (a scenario's
+    /// `manipulation.kd`), else 0.1 (the paper's; 0 is the position-only baseline).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kd: Option<f64>,
     /// `true`: `tau = kp (q_ref - q) + kd (qd_ref - qd)`; `false`: the reference velocity
     /// is ignored (`kd` damps the measured velocity only). Default true.
     pub velocity_term: bool,
@@ -502,8 +506,8 @@ impl Default for ManipulationSettings {
     fn default() -> Self {
         let e = ExecutorConfig::default();
         Self {
-            kp: tonav_core::MitCommand::PAPER_KP,
-            kd: tonav_core::MitCommand::PAPER_KD,
+            kp: None,
+            kd: None,
             velocity_term: true,
             settle_s: 1.0,
             contact_torque_nm: 0.6,
@@ -517,18 +521,47 @@ impl Default for ManipulationSettings {
 }
 
 impl ManipulationSettings {
-    /// The impedance gains.
+    /// The `(kp, kd)` the manipulation runs with: this section's where given, else the
+    /// task's (`task`: a scenario's replay gains), else the paper's 8 and 0.1.
+    #[must_use]
+    pub fn effective_gains(&self, task: Option<(f64, f64)>) -> (f64, f64) {
+        let (task_kp, task_kd) = task.unzip();
+        (
+            self.kp
+                .or(task_kp)
+                .unwrap_or(tonav_core::MitCommand::PAPER_KP),
+            self.kd
+                .or(task_kd)
+                .unwrap_or(tonav_core::MitCommand::PAPER_KD),
+        )
+    }
+
+    /// The impedance gains ([`ManipulationSettings::effective_gains`]).
     ///
     /// # Errors
     /// [`MissionError::Config`] for a gain outside the Piper's MIT range (kp 0–500
-    /// N·m/rad, kd 0–5 N·m·s/rad, [`MitRanges::PIPER`]).
-    pub fn gains(&self) -> Result<ImpedanceGains<6>, MissionError> {
+    /// N·m/rad, kd 0–5 N·m·s/rad, [`MitRanges::PIPER`]), naming `manipulation.kp` /
+    /// `manipulation.kd` (the task's gain when it is the task's).
+    pub fn gains(&self, task: Option<(f64, f64)>) -> Result<ImpedanceGains<6>, MissionError> {
+        let (kp, kd) = self.effective_gains(task);
+        let (kp_field, kd_field) = (
+            if self.kp.is_some() {
+                "manipulation.kp"
+            } else {
+                "task manipulation.kp"
+            },
+            if self.kd.is_some() {
+                "manipulation.kd"
+            } else {
+                "task manipulation.kd"
+            },
+        );
         // Within what the Piper's MIT frame can carry, so that a bad gain is refused
-        // when the configuration loads, not after the approach.
+        // when the configuration loads (or the mission starts), not after the approach.
         let ranges = MitRanges::PIPER;
         for (field, value, max, unit) in [
-            ("manipulation.kp", self.kp, ranges.kp_max, "N·m/rad"),
-            ("manipulation.kd", self.kd, ranges.kd_max, "N·m·s/rad"),
+            (kp_field, kp, ranges.kp_max, "N·m/rad"),
+            (kd_field, kd, ranges.kd_max, "N·m·s/rad"),
         ] {
             if !(value.is_finite() && (0.0..=max).contains(&value)) {
                 return Err(MissionError::config(
@@ -541,8 +574,8 @@ impl ManipulationSettings {
             }
         }
         Ok(ImpedanceGains {
-            kp: JointVector::repeat(self.kp),
-            kd: JointVector::repeat(self.kd),
+            kp: JointVector::repeat(kp),
+            kd: JointVector::repeat(kd),
             mode: if self.velocity_term {
                 ImpedanceMode::PositionVelocity
             } else {
@@ -702,7 +735,7 @@ impl MissionConfig {
             .map_err(|e| MissionError::config("subgoal", e.to_string()))?;
         self.approach.to_config(None)?;
         self.safety.to_config()?;
-        self.manipulation.gains()?;
+        self.manipulation.gains(None)?;
         self.manipulation.executor()?;
         Ok(())
     }

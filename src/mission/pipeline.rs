@@ -40,6 +40,9 @@ pub struct MissionTask {
     pub planner: PlannerKind,
     /// The task's stand-off distance, m (used unless the configuration sets one).
     pub stand_off_m: Option<f64>,
+    /// The task's impedance gains `(kp N·m/rad, kd N·m·s/rad)`, e.g. those a scenario's
+    /// trajectory was made for (used unless the configuration sets them).
+    pub gains: Option<(f64, f64)>,
     /// The run's seed, for the report.
     pub seed: Option<u64>,
 }
@@ -82,6 +85,8 @@ struct Runner<'a, A, B, C, S, P, M> {
     progress: &'a mut dyn FnMut(Stage, &str),
     interrupt: &'a AtomicBool,
     query: String,
+    /// The task's impedance gains (see [`MissionTask::gains`]).
+    task_gains: Option<(f64, f64)>,
     intrinsics: CameraIntrinsics,
     period: TimeDelta,
     start: Timestamp,
@@ -444,13 +449,12 @@ where
             m.contact_debounce_s,
         );
         let mut succeeded = false;
+        let (kp, kd) = m.effective_gains(self.task_gains);
         self.say(&format!(
-            "{} for {:.1} s + {:.1} s settle, kp {} kd {} ({})",
+            "{} for {:.1} s + {:.1} s settle, kp {kp} kd {kd} ({})",
             source.kind(),
             source.duration_s(),
             m.settle_s,
-            m.kp,
-            m.kd,
             if m.velocity_term {
                 "position-velocity"
             } else {
@@ -562,8 +566,9 @@ where
             .map_err(|e| MissionError::device("arm", &e))?;
         let executor = ChunkExecutor::new(m.executor()?, limits, state.position_rad)
             .map_err(|e| MissionError::config("manipulation", e.to_string()))?;
-        let impedance = ImpedanceController::new(m.gains()?, limits, MitRanges::PIPER)
-            .map_err(|e| MissionError::config("manipulation", e.to_string()))?;
+        let impedance =
+            ImpedanceController::new(m.gains(self.task_gains)?, limits, MitRanges::PIPER)
+                .map_err(|e| MissionError::config("manipulation", e.to_string()))?;
         Ok((state, executor, impedance))
     }
 
@@ -651,6 +656,7 @@ where
             progress,
             interrupt,
             query: task.query.clone(),
+            task_gains: task.gains,
             intrinsics,
             period: config.control_period(),
             start,
@@ -847,8 +853,9 @@ where
     M: Monitor,
 {
     config.validate()?;
-    // The task's stand-off too, before anything moves (not at the approach).
+    // The task's stand-off and gains too, before anything moves (not at the approach).
     config.approach.to_config(task.stand_off_m)?;
+    config.manipulation.gains(task.gains)?;
     let mut runner = Runner::new(config, robot, pacer, monitor, progress, interrupt, task)?;
     let plan_text: Vec<String> = task.plan.iter().map(step_text).collect();
     runner.say(&format!(

@@ -247,6 +247,7 @@ pub fn run_scenario_with(
         plan,
         planner,
         stand_off_m: Some(scenario.manipulation.stand_off_m),
+        gains: Some((scenario.manipulation.kp, scenario.manipulation.kd)),
         seed: Some(scenario.seed),
     };
     let report = run_mission(

@@ -592,10 +592,12 @@ pub struct ManipulationConfig {
     /// should hold, m.
     #[serde(default = "default_stand_off")]
     pub stand_off_m: f64,
-    /// Position gain for replaying the trajectory, N·m/rad.
+    /// Position gain for replaying the trajectory, N·m/rad: the mission's manipulation
+    /// runs with it unless its configuration sets `manipulation.kp`.
     #[serde(default = "default_kp")]
     pub kp: f64,
-    /// Velocity gain for replaying the trajectory, N·m·s/rad.
+    /// Velocity gain for replaying the trajectory, N·m·s/rad (as `kp`: unless the
+    /// configuration sets `manipulation.kd`).
     #[serde(default = "default_kd")]
     pub kd: f64,
     /// Waypoints with strictly increasing `t_s`, starting at 0.
@@ -1136,8 +1138,20 @@ impl Scenario {
         let m = &self.manipulation;
         m.ready_pose.check("manipulation.ready_pose")?;
         positive("manipulation.stand_off_m", m.stand_off_m)?;
-        non_negative("manipulation.kp", m.kp)?;
-        non_negative("manipulation.kd", m.kd)?;
+        // What the Piper's MIT frame can carry (the mission refuses more).
+        let ranges = tonav_core::MitRanges::PIPER;
+        for (field, value, max) in [
+            ("manipulation.kp", m.kp, ranges.kp_max),
+            ("manipulation.kd", m.kd, ranges.kd_max),
+        ] {
+            non_negative(field, value)?;
+            if value > max {
+                return Err(SimError::invalid(
+                    field,
+                    format!("must be at most {max} (the Piper's MIT range), got {value}"),
+                ));
+            }
+        }
         if m.waypoints.is_empty() {
             return Err(SimError::invalid(
                 "manipulation.waypoints",

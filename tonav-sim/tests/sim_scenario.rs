@@ -119,6 +119,8 @@ fn bad_values_are_rejected_naming_the_field() {
             "[segmenter]\nmax_pending = 1000000000\n\n[room]\n",
             "segmenter.max_pending",
         ),
+        // A replay gain the Piper's MIT frame cannot carry (the mission would refuse it).
+        ("kp = 8.0", "kp = 600.0", "manipulation.kp"),
         // A start outside the room, a task object outside it, an arm mounted off the robot.
         (
             "start = { x_m = -1.5, y_m = 0.5,",

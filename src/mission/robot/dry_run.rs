@@ -259,6 +259,7 @@ impl Parts<'_> {
             plan: scenario.nav_plan(),
             planner: PlannerKind::Scripted,
             stand_off_m: Some(scenario.manipulation.stand_off_m),
+            gains: Some((scenario.manipulation.kp, scenario.manipulation.kd)),
             seed: Some(scenario.seed),
         };
         let report = run_mission(
