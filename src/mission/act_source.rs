@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use tonav_core::{DEFAULT_CHUNK_STEP, JointState, PIPER_ARM_JOINTS, TimeDelta, Timestamp};
 use tonav_hw::{RgbImage, RgbdFrame};
-use tonav_policy::act::{ActConfig, ActError, ActPolicy, Observation, VelocitySource};
+use tonav_policy::act::{ActConfig, ActError, ActPolicy, ImageResize, Observation, VelocitySource};
 use tonav_policy::features::ACTION_VELOCITY;
 
 use super::MissionError;
@@ -179,66 +179,13 @@ pub fn check_robot_fit(config: &ActConfig) -> Result<(), ActSourceError> {
     }
 }
 
-/// One axis of a bilinear resize: for each output index, the two input indices and the
-/// weight of the second.
-#[derive(Clone, Debug, PartialEq)]
-struct Axis {
-    taps: Vec<(usize, usize, f32)>,
-}
-
-impl Axis {
-    /// Half-pixel-centre sampling of `from` input pixels onto `to` output pixels.
-    fn new(from: usize, to: usize) -> Self {
-        let scale = from as f64 / to as f64;
-        let last = from - 1;
-        let taps = (0..to)
-            .map(|i| {
-                let x = ((i as f64 + 0.5) * scale - 0.5).clamp(0.0, last as f64);
-                let lo = (x.floor() as usize).min(last);
-                let hi = (lo + 1).min(last);
-                (lo, hi, (x - lo as f64) as f32)
-            })
-            .collect();
-        Self { taps }
-    }
-}
-
-/// The camera bound to the checkpoint's image input.
-#[derive(Clone, Debug, PartialEq)]
-struct CameraFit {
-    width_px: u32,
-    height_px: u32,
-    xs: Axis,
-    ys: Axis,
-}
-
-impl CameraFit {
-    /// Writes `image` as CHW values in [0, 1] at the checkpoint's size into `out`.
-    fn fill(&self, image: &RgbImage<'_>, out: &mut [f32]) {
-        let data = image.data();
-        let w_in = self.width_px as usize;
-        let (w, h) = (self.xs.taps.len(), self.ys.taps.len());
-        let plane = w * h;
-        let px = |x: usize, y: usize, c: usize| f32::from(data[3 * (y * w_in + x) + c]);
-        for (v, &(y0, y1, fy)) in self.ys.taps.iter().enumerate() {
-            for (u, &(x0, x1, fx)) in self.xs.taps.iter().enumerate() {
-                for c in 0..3 {
-                    let top = px(x0, y0, c) * (1.0 - fx) + px(x1, y0, c) * fx;
-                    let bottom = px(x0, y1, c) * (1.0 - fx) + px(x1, y1, c) * fx;
-                    out[c * plane + v * w + u] = (top * (1.0 - fy) + bottom * fy) / 255.0;
-                }
-            }
-        }
-    }
-}
-
 /// Checks a `width_px` x `height_px` camera against the checkpoint's (single) image input
 /// and plans the resize.
 fn fit_camera(
     config: &ActConfig,
     width_px: u32,
     height_px: u32,
-) -> Result<CameraFit, ActSourceError> {
+) -> Result<ImageResize, ActSourceError> {
     check_robot_fit(config)?;
     let cam = &config.cameras[0];
     if width_px == 0 || height_px == 0 {
@@ -265,11 +212,9 @@ fn fit_camera(
             ),
         });
     }
-    Ok(CameraFit {
-        width_px,
-        height_px,
-        xs: Axis::new(width_px as usize, cam.width),
-        ys: Axis::new(height_px as usize, cam.height),
+    ImageResize::new(width_px, height_px, cam).map_err(|e| ActSourceError::Mismatch {
+        key: cam.key.clone(),
+        reason: e.to_string(),
     })
 }
 
@@ -318,7 +263,7 @@ pub struct ActSource {
     policy: ActPolicy,
     dir: PathBuf,
     options: ActSourceOptions,
-    camera: Option<CameraFit>,
+    camera: Option<ImageResize>,
     state: Vec<f32>,
     image: Vec<f32>,
     pending: Option<Pending>,
@@ -492,12 +437,9 @@ impl ActSource {
         let Some(fit) = self
             .camera
             .as_ref()
-            .filter(|f| f.width_px == image.width() && f.height_px == image.height())
+            .filter(|f| f.input_size() == (image.width(), image.height()))
         else {
-            let (w, h) = self
-                .camera
-                .as_ref()
-                .map_or((0, 0), |f| (f.width_px, f.height_px));
+            let (w, h) = self.camera.as_ref().map_or((0, 0), ImageResize::input_size);
             return Err(ActSourceError::Mismatch {
                 key: self.policy.config().cameras[0].key.clone(),
                 reason: format!(
@@ -508,7 +450,11 @@ impl ActSource {
             });
         };
         let started = Instant::now();
-        fit.fill(image, &mut self.image);
+        fit.fill(image, &mut self.image)
+            .map_err(|e| ActSourceError::Mismatch {
+                key: self.policy.config().cameras[0].key.clone(),
+                reason: e.to_string(),
+            })?;
         for (j, s) in self.state.iter_mut().enumerate() {
             *s = if j < PIPER_ARM_JOINTS {
                 state.position_rad[j] as f32
@@ -691,81 +637,6 @@ mod tests {
         }
         fit_camera(&c, 192, 128).unwrap();
         fit_camera(&c, 96, 64).unwrap();
-    }
-
-    #[test]
-    fn resize_halves_by_averaging_and_keeps_the_same_size_exact() {
-        // 4x2 image, red = 10 * column, green = 100 * row, blue = 255.
-        let mut px = Vec::new();
-        for y in 0..2u8 {
-            for x in 0..4u8 {
-                px.extend_from_slice(&[10 * x, 100 * y, 255]);
-            }
-        }
-        let img = RgbImage::new(4, 2, &px).unwrap();
-        let same = fit_camera(&config(6, 6, &[("k", 2, 4)]), 4, 2).unwrap();
-        let mut out = vec![0.0; 3 * 8];
-        same.fill(&img, &mut out);
-        for y in 0..2 {
-            for x in 0..4 {
-                let i = y * 4 + x;
-                assert!((out[i] - (10 * x) as f32 / 255.0).abs() < 1e-6);
-                assert!((out[8 + i] - (100 * y) as f32 / 255.0).abs() < 1e-6);
-                assert!((out[16 + i] - 1.0).abs() < 1e-6);
-            }
-        }
-        let half = fit_camera(&config(6, 6, &[("k", 1, 2)]), 4, 2).unwrap();
-        let mut out = vec![0.0; 3 * 2];
-        half.fill(&img, &mut out);
-        // Columns (0, 1) and (2, 3) averaged: red 5 and 25; rows averaged: green 50.
-        assert!((out[0] - 5.0 / 255.0).abs() < 1e-6, "{out:?}");
-        assert!((out[1] - 25.0 / 255.0).abs() < 1e-6, "{out:?}");
-        assert!((out[2] - 50.0 / 255.0).abs() < 1e-6, "{out:?}");
-        assert!((out[4] - 1.0).abs() < 1e-6);
-    }
-
-    proptest::proptest! {
-        /// Any resize keeps a uniform image uniform and every value in [0, 1] (up to
-        /// rounding), and the
-        /// taps stay inside the source image.
-        #[test]
-        fn resize_keeps_uniform_images_uniform_and_in_range(
-            src_w in 1usize..40, src_h in 1usize..40, dst_w in 1usize..40, dst_h in 1usize..40,
-            rgb in proptest::array::uniform3(0u8..=255), noise_seed in 0u64..1000,
-        ) {
-            let n = src_w * src_h;
-            let uniform: Vec<u8> = (0..n).flat_map(|_| rgb).collect();
-            let mut noisy = uniform.clone();
-            let mut h = noise_seed;
-            for b in &mut noisy {
-                h = h.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
-                *b = (h >> 56) as u8;
-            }
-            let fit = CameraFit {
-                width_px: src_w as u32,
-                height_px: src_h as u32,
-                xs: Axis::new(src_w, dst_w),
-                ys: Axis::new(src_h, dst_h),
-            };
-            for &(lo, hi, w) in fit.xs.taps.iter().chain(&fit.ys.taps) {
-                proptest::prop_assert!(lo <= hi && (0.0..=1.0).contains(&w));
-            }
-            proptest::prop_assert!(fit.xs.taps.iter().all(|t| t.1 < src_w));
-            proptest::prop_assert!(fit.ys.taps.iter().all(|t| t.1 < src_h));
-            let mut out = vec![0.0; 3 * dst_w * dst_h];
-            let img = RgbImage::new(src_w as u32, src_h as u32, &uniform).unwrap();
-            fit.fill(&img, &mut out);
-            for c in 0..3 {
-                let want = f32::from(rgb[c]) / 255.0;
-                for v in &out[c * dst_w * dst_h..(c + 1) * dst_w * dst_h] {
-                    proptest::prop_assert!((v - want).abs() < 1e-5, "{} vs {}", v, want);
-                }
-            }
-            let img = RgbImage::new(src_w as u32, src_h as u32, &noisy).unwrap();
-            fit.fill(&img, &mut out);
-            // (up to f32 rounding of the interpolation)
-            proptest::prop_assert!(out.iter().all(|v| (-1e-6..=1.0 + 1e-6).contains(v)));
-        }
     }
 
     #[test]

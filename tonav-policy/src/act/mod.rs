@@ -37,6 +37,7 @@
 //! After load a forward allocates nothing, on one thread or two.
 
 mod checkpoint;
+mod image;
 mod lanes;
 mod net;
 mod packed;
@@ -53,6 +54,7 @@ pub use checkpoint::{
     NormMode,
 };
 use checkpoint::{TensorFile, processor_state_file};
+pub use image::ImageResize;
 use packed::Kernel;
 use tonav_core::{ActionVelocity, ActionVelocityChunk, JointVector, TimeDelta, Timestamp};
 
