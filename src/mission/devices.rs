@@ -2,7 +2,8 @@
 //! [`tonav_hw::Pacer`]), an optional monitor that sees the ground truth, and the source of manipulation chunks.
 
 use tonav_core::{
-    ActionVelocityChunk, BaseTwist, JointState, JointVector, PIPER_ARM_JOINTS, Pose3, Timestamp,
+    ActionVelocityChunk, BaseTwist, JointLimits, JointState, JointVector, MitRanges,
+    PIPER_ARM_JOINTS, Pose3, Timestamp,
 };
 use tonav_hw::RgbdFrame;
 
@@ -27,6 +28,27 @@ pub struct Robot<A, B, C, S> {
     pub segmenter: S,
     /// `p_base = base_from_camera * p_camera`, m.
     pub base_from_camera: Pose3,
+    /// The arm's joint limits: the chunk executor and the impedance law keep to them.
+    pub arm_limits: JointLimits<PIPER_ARM_JOINTS>,
+    /// What the arm's motor drivers accept: the impedance law clamps its commands to it.
+    pub mit_ranges: MitRanges,
+}
+
+impl<A, B, C, S> Robot<A, B, C, S> {
+    /// A robot with the AgileX Piper's joint limits and MIT ranges
+    /// ([`JointLimits::piper`], [`MitRanges::PIPER`]); set the fields for another arm of
+    /// six joints or another firmware's ranges.
+    pub fn piper(arm: A, base: B, camera: C, segmenter: S, base_from_camera: Pose3) -> Self {
+        Self {
+            arm,
+            base,
+            camera,
+            segmenter,
+            base_from_camera,
+            arm_limits: JointLimits::piper(),
+            mit_ranges: MitRanges::PIPER,
+        }
+    }
 }
 
 /// One control tick as the mission saw it, for monitors (plots, logs).

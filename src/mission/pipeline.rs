@@ -8,8 +8,8 @@ use tonav_control::{
 };
 use tonav_core::nalgebra::{Isometry3, Vector3};
 use tonav_core::{
-    BaseTwist, CameraIntrinsics, CameraMotion, JointLimits, JointState, JointVector, NavStep,
-    PIPER_ARM_JOINTS, Pose3, TimeDelta, Timestamp,
+    BaseTwist, CameraIntrinsics, CameraMotion, JointState, JointVector, NavStep, PIPER_ARM_JOINTS,
+    Pose3, TimeDelta, Timestamp,
 };
 use tonav_filter::{EgoMotionKf, GateOutcome};
 use tonav_hw::{Arm, MobileBase, Pacer, RgbdCamera, Segmenter};
@@ -560,7 +560,7 @@ where
                 "the arm does not report enabled".into(),
             ));
         }
-        let limits = JointLimits::piper();
+        let limits = self.robot.arm_limits;
         let state = arm
             .read_state()
             .map_err(|e| MissionError::device("arm", &e))?;

@@ -55,7 +55,7 @@
 //!     let ready = check_arm(&mut arm, &mut pacer, &options, interrupt)?;
 //!     println!("arm firmware {}", ready.firmware);
 //!     check_base(&mut base, &mut pacer, &options, interrupt)?;
-//!     let mut robot = Robot { arm, base, camera, segmenter, base_from_camera };
+//!     let mut robot = Robot::piper(arm, base, camera, segmenter, base_from_camera);
 //!     // Ctrl-C (`interrupt`): zero twist and the arm held at the next tick.
 //!     run_mission(&config, &mut robot, &mut pacer, task, source, &mut (),
 //!                 &mut |_, line| println!("{line}"), interrupt)

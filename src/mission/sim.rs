@@ -219,13 +219,13 @@ pub fn run_scenario_with(
     }
     let sim_err = |e: SimError| MissionError::device("simulator", &e);
     let sim = Sim::new(&scenario).map_err(sim_err)?;
-    let mut robot = Robot {
-        arm: sim.arm(),
-        base: sim.base(),
-        camera: sim.camera().map_err(sim_err)?,
-        segmenter: sim.segmenter().map_err(sim_err)?,
-        base_from_camera: sim.base_from_camera().map_err(sim_err)?,
-    };
+    let mut robot = Robot::piper(
+        sim.arm(),
+        sim.base(),
+        sim.camera().map_err(sim_err)?,
+        sim.segmenter().map_err(sim_err)?,
+        sim.base_from_camera().map_err(sim_err)?,
+    );
     let mut pacer = SimPacer::new(sim.clone());
     let mut monitor = SimMonitor::new(sim.clone(), options.record_trace).map_err(sim_err)?;
     let mut demo;

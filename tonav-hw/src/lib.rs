@@ -18,10 +18,10 @@ mod error;
 #[cfg(feature = "go2")]
 pub mod go2;
 mod gripper;
+pub mod perception;
 pub mod piper;
 #[cfg(feature = "std")]
 mod runner;
-mod segmenter;
 mod stats;
 
 pub use arm::Arm;
@@ -33,12 +33,12 @@ pub use clock::{Clock, ManualClock, Pacer};
 pub use clock::{MonotonicClock, WallClockPacer};
 pub use error::{Error, ErrorKind, ErrorType};
 pub use gripper::{Gripper, GripperCommand, GripperState};
+pub use perception::{SegmentRequestId, Segmentation, Segmenter};
 #[cfg(feature = "std")]
 pub use runner::{
     FixedRateLoop, LatestReader, LatestWriter, LoopConfig, LoopError, LoopHandle, LoopReport, Tick,
     latest,
 };
-pub use segmenter::{SegmentRequestId, Segmentation, Segmenter};
 pub use stats::{DurationHistogram, Summary};
 
 /// The shared vocabulary this crate builds on.

@@ -243,13 +243,13 @@ impl Parts<'_> {
         let sim_err = |e: SimError| MissionError::device("simulator", &e);
         let sim = self.sim;
         let scenario = self.scenario;
-        let mut robot = Robot {
-            arm: self.arm,
+        let mut robot = Robot::piper(
+            self.arm,
             base,
-            camera: sim.camera().map_err(sim_err)?,
-            segmenter: sim.segmenter().map_err(sim_err)?,
-            base_from_camera: sim.base_from_camera().map_err(sim_err)?,
-        };
+            sim.camera().map_err(sim_err)?,
+            sim.segmenter().map_err(sim_err)?,
+            sim.base_from_camera().map_err(sim_err)?,
+        );
         let mut monitor = SimMonitor::new(sim.clone(), false).map_err(sim_err)?;
         let mut source = demonstrator(&scenario, self.progress)?;
         let task = MissionTask {

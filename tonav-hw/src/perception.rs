@@ -1,4 +1,7 @@
-//! The asynchronous [`Segmenter`] trait (the SAM2 role).
+//! Perception that runs beside the devices, not a device itself: the asynchronous
+//! [`Segmenter`] trait (the SAM2 role), which turns a camera frame and a text query into
+//! a late mask. Implementations: the simulator's ground-truth segmenter, or a client of
+//! a segmentation server. (Also re-exported at the crate root.)
 
 use tonav_core::{Mask, Timestamp};
 
