@@ -713,7 +713,7 @@ pub struct SegmenterConfig {
     pub mask_noise_max_px: u32,
     /// Probability that the answer is the mask of another visible object (an outlier).
     pub outlier_probability: f64,
-    /// Requests beyond this many in flight drop the oldest one (1 to 64).
+    /// Requests beyond this many in flight drop the oldest one (1 to 10 000).
     pub max_pending: usize,
     /// The score reported with each mask, in `[0, 1]`.
     pub score: f64,
@@ -900,7 +900,7 @@ fn finite(field: &str, v: f64) -> Result<(), SimError> {
 /// Finest physics step, s (100 kHz: 100 000 steps per simulated second already).
 const MIN_PHYSICS_DT_S: f64 = 1e-5;
 /// Most segmentation requests in flight.
-const MAX_PENDING_REQUESTS: usize = 64;
+const MAX_PENDING_REQUESTS: usize = 10_000;
 /// Largest mask erosion / dilation, px.
 const MAX_MASK_NOISE_PX: u32 = 16;
 /// Largest offset of the arm's mount from the base origin, m.
