@@ -32,6 +32,7 @@ mod act_source;
 mod config;
 mod devices;
 mod error;
+mod manipulation;
 mod manipulation_meter;
 mod perception;
 mod pipeline;

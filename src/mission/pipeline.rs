@@ -2,10 +2,7 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use tonav_control::{
-    AamMode, Footprint, ImpedanceController, ImpedanceReference, MitRanges, SafetyFilter,
-    SafetyVerdict, planar_pose,
-};
+use tonav_control::{AamMode, Footprint, SafetyFilter, SafetyVerdict, planar_pose};
 use tonav_core::nalgebra::{Isometry3, Vector3};
 use tonav_core::{
     BaseTwist, CameraIntrinsics, CameraMotion, JointState, JointVector, NavStep, PIPER_ARM_JOINTS,
@@ -13,10 +10,9 @@ use tonav_core::{
 };
 use tonav_filter::{EgoMotionKf, GateOutcome};
 use tonav_hw::{Arm, MobileBase, Pacer, RgbdCamera, Segmenter};
-use tonav_policy::executor::{ChunkExecutor, ChunkVelocities};
 
-use super::devices::{CHUNK_LEN, ChunkSource, Monitor, Robot, TickRecord};
-use super::manipulation_meter::ManipulationMeter;
+use super::devices::{ChunkSource, Monitor, Robot, TickRecord};
+use super::manipulation::{ManipulationPlan, ManipulationStage};
 use super::perception::{FrameOutcome, PerceptionFrontEnd, TargetSighting};
 use super::report::{
     ManipulationMetrics, ManipulationSourceKind, MissionReport, PerceptionMetrics, PlannerKind,
@@ -429,27 +425,23 @@ where
         }
     }
 
-    /// The manipulation through the chunk executor and the impedance law.
+    /// The manipulation through the manipulation stage (chunk executor and impedance law).
     fn manipulate(
         &mut self,
         source: &mut dyn ChunkSource,
     ) -> Result<Result<ManipulationMetrics, Stop>, MissionError> {
         let m = &self.config.manipulation;
-        let (mut state, mut executor, impedance) = self.start_arm()?;
-        let t0 = self.now;
-        let end_s = source.duration_s() + m.settle_s;
-        let chunk_step = tonav_core::DEFAULT_CHUNK_STEP;
-        let mut next_chunk = t0;
-        let mut metrics = ManipulationMetrics::default();
-        let mut meter = ManipulationMeter::<PIPER_ARM_JOINTS>::new(
-            t0,
-            self.period,
-            chunk_step,
-            m.contact_torque_nm,
-            m.contact_debounce_s,
-        );
-        let mut succeeded = false;
         let (kp, kd) = m.effective_gains(self.task_gains);
+        let plan = ManipulationPlan {
+            gains: m.gains(self.task_gains)?,
+            executor: m.executor()?,
+            limits: self.robot.arm_limits,
+            ranges: self.robot.mit_ranges,
+            duration_s: source.duration_s() + m.settle_s,
+            period: self.period,
+            contact_torque_nm: m.contact_torque_nm,
+            contact_debounce_s: m.contact_debounce_s,
+        };
         self.say(&format!(
             "{} for {:.1} s + {:.1} s settle, kp {kp} kd {kd} ({})",
             source.kind(),
@@ -461,19 +453,28 @@ where
                 "position only"
             }
         ));
-        while secs_since(self.now, t0) <= end_s {
+        let mut state = self.start_arm()?;
+        let mut stage = ManipulationStage::new(&plan, self.now, &state.position_rad)?;
+        let mut succeeded = false;
+        while !stage.is_over(self.now) {
             if self.interrupted() {
-                let hold = ImpedanceReference::hold(state.position_rad);
-                if let Ok(cmd) = impedance.mit_commands(&hold) {
-                    let _ = self.robot.arm.send_mit(&cmd.commands);
+                if let Some(hold) = stage.hold(&state.position_rad) {
+                    let _ = self.robot.arm.send_mit(&hold);
                 }
                 return Ok(Err(self.terminal_stop(SafeStopReason::Interrupted)?));
             }
-            if self.now >= next_chunk {
-                self.submit_chunk(source, &mut executor, &state, t0, &mut metrics)?;
-                next_chunk = next_chunk.saturating_add(chunk_step);
+            if stage.chunk_due(self.now) {
+                self.submit_chunk(source, &mut stage, &state)?;
             }
-            let reference = self.command_arm(&executor, &impedance, &mut metrics)?;
+            let cmd = match stage.step(self.now)? {
+                StageStep::Continue(cmd) => cmd,
+                StageStep::Done(()) => break,
+                StageStep::Stop(reason) => return Ok(Err(self.terminal_stop(reason)?)),
+            };
+            self.robot
+                .arm
+                .send_mit(&cmd.commands)
+                .map_err(|e| MissionError::device("arm", &e))?;
             self.next_tick()?;
             self.send_twist(&BaseTwist::ZERO)?;
             state = self
@@ -481,75 +482,26 @@ where
                 .arm
                 .read_state()
                 .map_err(|e| MissionError::device("arm", &e))?;
-            let torque = impedance
-                .torque(&reference, &state)
-                .map_or(0.0, |o| o.torque_nm.norm());
-            meter.tick(
-                self.now,
-                &reference.q_ref_rad,
-                &reference.qd_ref_rad_s,
-                &state.position_rad,
-                torque,
-                succeeded,
-            );
+            stage.measured(self.now, &state, succeeded);
             if !succeeded && self.monitor.task_success() == Some(true) {
                 succeeded = true;
                 self.say("task success reported");
             }
-            self.record(None, None, Some((state.position_rad, reference.q_ref_rad)));
+            let q_ref = stage.reference().q_ref_rad;
+            self.record(None, None, Some((state.position_rad, q_ref)));
         }
         // Hold where the arm is.
-        let hold = ImpedanceReference::hold(executor.reference(self.now).position_rad);
-        if let Ok(cmd) = impedance.mit_commands(&hold) {
+        if let Some(hold) = stage.hold_reference(self.now) {
             self.robot
                 .arm
-                .send_mit(&cmd.commands)
+                .send_mit(&hold)
                 .map_err(|e| MissionError::device("arm", &e))?;
         }
-        meter.finish(&mut metrics);
-        Ok(Ok(metrics))
+        Ok(Ok(stage.finish()))
     }
 
-    /// Sends the executor's reference for now through the impedance law to the arm
-    /// (counting the ticks where the law clamped it) and returns it.
-    fn command_arm(
-        &mut self,
-        executor: &ChunkExecutor<PIPER_ARM_JOINTS, CHUNK_LEN>,
-        impedance: &ImpedanceController<PIPER_ARM_JOINTS>,
-        metrics: &mut ManipulationMetrics,
-    ) -> Result<ImpedanceReference<PIPER_ARM_JOINTS>, MissionError> {
-        let r = executor.reference(self.now);
-        let reference = ImpedanceReference {
-            q_ref_rad: r.position_rad,
-            qd_ref_rad_s: r.velocity_rad_s,
-            tau_ff_nm: JointVector::zeros(),
-        };
-        let cmd = impedance
-            .mit_commands(&reference)
-            .map_err(|e| MissionError::config("manipulation reference", e.to_string()))?;
-        if !cmd.reference_clamped.is_empty() {
-            metrics.clamped_ticks += 1;
-        }
-        self.robot
-            .arm
-            .send_mit(&cmd.commands)
-            .map_err(|e| MissionError::device("arm", &e))?;
-        Ok(reference)
-    }
-
-    /// Enables the arm and builds the executor (from its state now) and the impedance law.
-    #[allow(clippy::type_complexity)]
-    fn start_arm(
-        &mut self,
-    ) -> Result<
-        (
-            JointState<PIPER_ARM_JOINTS>,
-            ChunkExecutor<PIPER_ARM_JOINTS, CHUNK_LEN>,
-            ImpedanceController<PIPER_ARM_JOINTS>,
-        ),
-        MissionError,
-    > {
-        let m = &self.config.manipulation;
+    /// Enables the arm (refusing one that does not report enabled) and reads its state.
+    fn start_arm(&mut self) -> Result<JointState<PIPER_ARM_JOINTS>, MissionError> {
         let arm = &mut self.robot.arm;
         arm.enable().map_err(|e| MissionError::device("arm", &e))?;
         if !arm
@@ -560,29 +512,19 @@ where
                 "the arm does not report enabled".into(),
             ));
         }
-        let limits = self.robot.arm_limits;
-        let state = arm
-            .read_state()
-            .map_err(|e| MissionError::device("arm", &e))?;
-        let executor = ChunkExecutor::new(m.executor()?, limits, state.position_rad)
-            .map_err(|e| MissionError::config("manipulation", e.to_string()))?;
-        let impedance =
-            ImpedanceController::new(m.gains(self.task_gains)?, limits, MitRanges::PIPER)
-                .map_err(|e| MissionError::config("manipulation", e.to_string()))?;
-        Ok((state, executor, impedance))
+        arm.read_state()
+            .map_err(|e| MissionError::device("arm", &e))
     }
 
-    /// Asks the source for the next chunk (with a camera frame if it needs one) and
+    /// Asks the source for the due chunk (with a camera frame if it needs one) and
     /// submits it; the first rejection of each reason is said, every one counted.
     fn submit_chunk(
         &mut self,
         source: &mut dyn ChunkSource,
-        executor: &mut ChunkExecutor<PIPER_ARM_JOINTS, CHUNK_LEN>,
+        stage: &mut ManipulationStage,
         state: &JointState<PIPER_ARM_JOINTS>,
-        t0: Timestamp,
-        metrics: &mut ManipulationMetrics,
     ) -> Result<(), MissionError> {
-        let t_s = secs_since(self.now, t0);
+        let t_s = stage.elapsed_s(self.now);
         let chunk = if source.needs_frames() {
             let frame = self
                 .robot
@@ -593,14 +535,9 @@ where
         } else {
             source.next_chunk(self.now, t_s, state, None)?
         };
-        let Some(chunk) = chunk else { return Ok(()) };
-        metrics.chunks_submitted += 1;
-        if let Err(rejection) = executor.submit(&chunk, ChunkVelocities::Predicted, self.now)
-            && metrics.record_rejection(self.t_s(), &rejection)
-        {
+        if let Some(said) = stage.submit(chunk.as_ref(), self.now) {
             self.say(&format!(
-                "chunk rejected ({}): {rejection}; later rejections are counted in the report",
-                rejection.reason()
+                "{said}; later rejections are counted in the report"
             ));
         }
         Ok(())
@@ -886,6 +823,7 @@ struct StagesOutcome {
 
 #[cfg(test)]
 mod tests {
+    use super::super::CHUNK_LEN;
     use super::*;
     use tonav_core::nalgebra::{Translation3, UnitQuaternion};
 
