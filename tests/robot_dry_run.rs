@@ -54,22 +54,37 @@ fn parse_can_line(line: &str) -> Option<CanFrame> {
     CanFrame::new(u16::from_str_radix(id, 16).ok()?, &bytes).ok()
 }
 
+/// The drawer scenario's dry run with the Go2 base encoding and the default configuration.
+fn drawer_through_go2(
+    log: &CommandLog,
+    progress: &mut dyn FnMut(Stage, &str),
+    interrupt: &AtomicBool,
+) -> tonav::mission::robot::dry_run::DryRun {
+    let options = DryRunOptions {
+        base: BaseEncoding::Go2,
+        ..DryRunOptions::default()
+    };
+    let config = MissionConfig::default();
+    dry_run(
+        &scenario("drawer.toml"),
+        &config,
+        &options,
+        log,
+        progress,
+        interrupt,
+    )
+    .unwrap()
+}
+
 #[test]
 fn drawer_dry_run_goes_through_the_piper_and_go2_encoding() {
     let log = CommandLog::new();
     let mut lines = Vec::new();
-    let run = dry_run(
-        &scenario("drawer.toml"),
-        &MissionConfig::default(),
-        &DryRunOptions {
-            base: BaseEncoding::Go2,
-            ..DryRunOptions::default()
-        },
+    let run = drawer_through_go2(
         &log,
         &mut |_, line| lines.push(line.to_owned()),
         &AtomicBool::new(false),
-    )
-    .unwrap();
+    );
     let r = &run.report;
     assert!(r.navigation_success, "{r:#?}\n{}", lines.join("\n"));
     assert!(r.time_to_ready_s.is_some());
@@ -308,13 +323,7 @@ fn check_arm_over_an_in_memory_bus_writes_only_the_firmware_query() {
 fn ctrl_c_holds_the_arm_and_zeroes_the_twist() {
     let log = CommandLog::new();
     let interrupt = AtomicBool::new(false);
-    let run = dry_run(
-        &scenario("drawer.toml"),
-        &MissionConfig::default(),
-        &DryRunOptions {
-            base: BaseEncoding::Go2,
-            ..DryRunOptions::default()
-        },
+    let run = drawer_through_go2(
         &log,
         &mut |stage, line| {
             if stage == Stage::Manipulation && line.contains("for") {
@@ -322,8 +331,7 @@ fn ctrl_c_holds_the_arm_and_zeroes_the_twist() {
             }
         },
         &interrupt,
-    )
-    .unwrap();
+    );
     assert!(
         run.report
             .safe_stops
