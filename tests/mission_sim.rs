@@ -206,7 +206,7 @@ fn observation_blackout_during_the_approach_is_a_measurement_timeout_safe_stop()
 /// (before the mission sections embedded the crates' own configurations): it still
 /// reads, and today's default writes the same text.
 #[test]
-fn a_configuration_file_written_by_0_1_reads_and_is_written_the_same() {
+fn a_configuration_file_written_by_0_1_still_reads_and_means_the_same() {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/tests/data/mission_config_written_by_0.1.toml"
@@ -222,15 +222,25 @@ fn a_configuration_file_written_by_0_1_reads_and_is_written_the_same() {
     default.manipulation.kp = Some(8.0);
     default.manipulation.kd = Some(0.1);
     assert_eq!(read, default);
-    // Today's default leaves the gains to the task; otherwise the text is the same.
-    let without_gains: String = old
+    // Today's default leaves the gains to the task and adds the reverse limits;
+    // every other line is as 0.1 wrote it.
+    let new = MissionConfig::default().to_toml_string().unwrap();
+    for line in old
         .lines()
         .filter(|l| !l.starts_with("kp = ") && !l.starts_with("kd = "))
-        .map(|l| format!("{l}\n"))
+    {
+        assert!(
+            new.lines().any(|n| n == line),
+            "{line:?} is no longer written"
+        );
+    }
+    let added: Vec<&str> = new
+        .lines()
+        .filter(|n| !old.lines().any(|o| o == *n))
         .collect();
     assert_eq!(
-        MissionConfig::default().to_toml_string().unwrap(),
-        without_gains
+        added,
+        ["max_reverse_m = 0.5", "max_reverse_speed_m_s = 0.1"]
     );
 }
 

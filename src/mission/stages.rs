@@ -36,15 +36,24 @@ impl SubgoalStage {
     /// The steps of `plan` before its first `Approach` (the approach stage takes over there).
     ///
     /// # Errors
-    /// [`MissionError::Config`] for a bad configuration.
+    /// [`MissionError::Config`] for a bad configuration, [`MissionError::Plan`] naming the
+    /// first step the executor would refuse (too long, a reverse beyond
+    /// `max_reverse_m`, not finite).
     pub(crate) fn new(config: SubgoalConfig, plan: &[NavStep]) -> Result<Self, MissionError> {
         let exec = SubgoalExecutor::new(config)
             .map_err(|e| MissionError::config("subgoal", e.to_string()))?;
-        let steps = plan
+        let steps: Vec<NavStep> = plan
             .iter()
             .copied()
             .take_while(|s| !matches!(s, NavStep::Approach))
             .collect();
+        // Every step is checked before anything moves (a step refused halfway through
+        // the plan would leave the robot somewhere in the room).
+        for (i, step) in steps.iter().enumerate() {
+            SubgoalExecutor::new(config)
+                .and_then(|mut probe| probe.start(*step, Timestamp::ZERO, &Pose3::identity()))
+                .map_err(|e| MissionError::Plan(format!("step {}: {e}", i + 1)))?;
+        }
         Ok(Self {
             exec,
             steps,
@@ -271,6 +280,22 @@ mod tests {
         assert_eq!(done, StageStep::Done(()));
         // The approach and what follows belong to the approach stage.
         assert_eq!(stage.start_next(t(ms), &at_x(x)).unwrap(), None);
+    }
+
+    #[test]
+    fn a_plan_with_a_long_reverse_is_refused_before_anything_moves() {
+        let plan = [
+            NavStep::Forward { metres: 1.0 },
+            NavStep::Forward { metres: -2.0 },
+        ];
+        let err = SubgoalStage::new(SubgoalConfig::default(), &plan)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("step 2") && err.contains("max_reverse_m"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -43,6 +43,12 @@ pub struct SubgoalConfig {
     pub angle_tolerance_rad: f64,
     /// Longest `Forward`, m. Default 20.
     pub max_forward_m: f64,
+    /// Longest reverse (`Forward` with negative metres), m. Default 0.5: the base has no
+    /// rear sensing (the safety filter sees only the forward camera), so reversing is
+    /// short and slow; a longer reverse is refused when the step starts.
+    pub max_reverse_m: f64,
+    /// Largest reverse speed, m/s. Default 0.1 (the approach controller's).
+    pub max_reverse_speed_m_s: f64,
     /// Longest turn, rad. Default 2π.
     pub max_turn_rad: f64,
     /// Time limit = `timeout_factor` × the nominal duration (trapezoidal profile at the
@@ -93,6 +99,8 @@ impl Default for SubgoalConfig {
             distance_tolerance_m: 0.03,
             angle_tolerance_rad: 0.03,
             max_forward_m: 20.0,
+            max_reverse_m: 0.5,
+            max_reverse_speed_m_s: 0.1,
             max_turn_rad: core::f64::consts::TAU,
             timeout_factor: 2.0,
             timeout_slack: TimeDelta::from_millis(3000),
@@ -122,6 +130,8 @@ impl SubgoalConfig {
             ("distance_tolerance_m (m)", self.distance_tolerance_m),
             ("angle_tolerance_rad (rad)", self.angle_tolerance_rad),
             ("max_forward_m (m)", self.max_forward_m),
+            ("max_reverse_m (m)", self.max_reverse_m),
+            ("max_reverse_speed_m_s (m/s)", self.max_reverse_speed_m_s),
             ("max_turn_rad (rad)", self.max_turn_rad),
             ("timeout_factor", self.timeout_factor),
             ("blocked_min_progress_m (m)", self.blocked_min_progress_m),
@@ -337,6 +347,13 @@ impl SubgoalExecutor {
         let kind = match step {
             NavStep::Forward { metres } => {
                 check_step("Forward metres (m)", metres, c.max_forward_m)?;
+                if metres < -c.max_reverse_m {
+                    return Err(ControlError::InvalidStep {
+                        what: "Forward metres (m)",
+                        value: metres,
+                        why: "reverses farther than max_reverse_m (no rear sensing)",
+                    });
+                }
                 Kind::Forward { target_m: metres }
             }
             NavStep::Turn { radians } => {
@@ -414,7 +431,12 @@ impl SubgoalExecutor {
         // braking (exact when the cruise speed is reached, an upper bound otherwise).
         let nominal_s = match kind {
             Kind::Forward { target_m } => {
-                target_m.abs() / c.max_speed_m_s + c.max_speed_m_s / c.max_accel_m_s2
+                let v_max = if target_m < 0.0 {
+                    c.max_reverse_speed_m_s
+                } else {
+                    c.max_speed_m_s
+                };
+                target_m.abs() / v_max + v_max / c.max_accel_m_s2
             }
             Kind::Turn { target_rad } => {
                 target_rad.abs() / c.max_yaw_rate_rad_s
@@ -488,7 +510,7 @@ impl SubgoalExecutor {
                 let brake = libm::sqrt(2.0 * c.max_accel_m_s2 * rem.abs());
                 let v = (c.distance_gain_1_s * rem)
                     .clamp(-brake, brake)
-                    .clamp(-c.max_speed_m_s, c.max_speed_m_s);
+                    .clamp(-c.max_reverse_speed_m_s, c.max_speed_m_s);
                 let heading_err = wrap_angle(a.start_yaw - yaw);
                 let w = (c.yaw_gain_1_s * heading_err)
                     .clamp(-c.max_yaw_rate_rad_s, c.max_yaw_rate_rad_s);
@@ -612,6 +634,35 @@ mod tests {
             exec.update(now, &odom),
             Err(ControlError::NoActiveStep)
         ));
+    }
+
+    /// Reversing is blind (no rear sensing): a long reverse is refused at start, a short
+    /// one runs at no more than the reverse speed (a plan with `forward -2.0` used to
+    /// reverse into the wall at full speed).
+    #[test]
+    fn reverse_motion_is_short_and_slow() {
+        let c = SubgoalConfig::default();
+        let mut exec = SubgoalExecutor::new(c).unwrap();
+        let odom = Pose3::identity();
+        assert!(matches!(
+            exec.start(NavStep::Forward { metres: -2.0 }, Timestamp::ZERO, &odom),
+            Err(ControlError::InvalidStep { value, .. }) if value == -2.0
+        ));
+        exec.start(NavStep::Forward { metres: -0.4 }, Timestamp::ZERO, &odom)
+            .unwrap();
+        let mut fastest: f64 = 0.0;
+        for k in 1..300u64 {
+            // The odometry stands still: the command stays at its limit.
+            let t = Timestamp::from_millis(k * 5).unwrap();
+            match exec.update(t, &odom).unwrap() {
+                SubgoalStatus::Running(tw) => fastest = fastest.min(tw.vx_m_s),
+                other => panic!("{other:?}"),
+            }
+        }
+        assert!(
+            fastest < 0.0 && fastest >= -c.max_reverse_speed_m_s,
+            "{fastest}"
+        );
     }
 
     #[test]
