@@ -240,7 +240,12 @@ fn a_configuration_file_written_by_0_1_still_reads_and_means_the_same() {
         .collect();
     assert_eq!(
         added,
-        ["max_reverse_m = 0.5", "max_reverse_speed_m_s = 0.1"]
+        [
+            "max_reverse_m = 0.5",
+            "max_reverse_speed_m_s = 0.1",
+            "stall_window_s = 3.0",
+            "stall_min_progress_m = 0.02",
+        ]
     );
 }
 
@@ -413,4 +418,36 @@ fn a_slow_segmenter_needs_the_documented_tuning() {
     let outcomes = slow_segmenter_outcomes(1..=2);
     eprintln!("(default, tuned) per seed: {outcomes:?}");
     assert!(outcomes.iter().all(|o| o.1), "{outcomes:?}");
+}
+
+/// A low box on the approach line, below the camera's view once the base is close: the
+/// approach used to drive into it until its 40 s timeout (tens of thousands of contact
+/// steps); now the stall is a safe stop of its own within seconds.
+#[test]
+fn a_box_below_the_cameras_view_stalls_the_approach_into_a_safe_stop() {
+    let mut s = scenario("drawer.toml");
+    s.faults.obstacles.push(ObstacleSpec {
+        shape: BoxSpec {
+            name: "low box".into(),
+            center_m: [1.3, 0.5, 0.15],
+            half_extents_m: [0.15, 0.3, 0.15],
+            yaw_rad: 0.0,
+            color: [0.8, 0.2, 0.2],
+        },
+        appear_s: 0.0,
+    });
+    let r = run(&s, 1, false).report;
+    assert!(!r.navigation_success);
+    let last = r.safe_stops.last().unwrap();
+    assert!(last.terminal && last.stage == Stage::Approach, "{last:?}");
+    assert_eq!(last.reason, SafeStopReason::ApproachStalled);
+    // Measured: 2 940 contact steps (2.9 s at 1 kHz, the stall window); before, ~37 s.
+    let contact_steps = r.base_collisions.unwrap();
+    assert!(contact_steps < 5_000, "{contact_steps} contact steps");
+    let approach = r
+        .stages
+        .iter()
+        .find(|s| s.stage == Stage::Approach)
+        .unwrap();
+    assert!(approach.end_s - approach.start_s < 20.0, "{approach:?}");
 }

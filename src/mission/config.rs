@@ -279,6 +279,13 @@ pub struct ApproachSettings {
     pub timeout_s: f64,
     /// A safe stop that lasts this long ends the mission, s. Default 4.
     pub max_safe_stop_s: f64,
+    /// Commanding forward for this long without getting `stall_min_progress_m` closer to
+    /// the stand-off is a stall (something the camera no longer sees holds the base): a
+    /// safe stop, s. Default 3 (longer than the safety filter's `blocked_time_s`, which
+    /// handles what the camera sees).
+    pub stall_window_s: f64,
+    /// See `stall_window_s`, m. Default 0.02.
+    pub stall_min_progress_m: f64,
 }
 
 impl Default for ApproachSettings {
@@ -309,6 +316,8 @@ impl Default for ApproachSettings {
             max_step_s: c.max_step.as_secs_f64(),
             timeout_s: 40.0,
             max_safe_stop_s: 4.0,
+            stall_window_s: 3.0,
+            stall_min_progress_m: 0.02,
         }
     }
 }
@@ -321,6 +330,8 @@ impl ApproachSettings {
     pub fn to_config(&self, task_stand_off_m: Option<f64>) -> Result<AamConfig, MissionError> {
         positive("approach.timeout_s", self.timeout_s)?;
         positive("approach.max_safe_stop_s", self.max_safe_stop_s)?;
+        positive("approach.stall_window_s", self.stall_window_s)?;
+        positive("approach.stall_min_progress_m", self.stall_min_progress_m)?;
         let (field, stand_off_m) = match (self.stand_off_m, task_stand_off_m) {
             (Some(d), _) => ("approach.stand_off_m", d),
             (None, Some(d)) => ("manipulation.stand_off_m (the scenario's)", d),

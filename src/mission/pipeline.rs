@@ -18,7 +18,7 @@ use super::report::{
     ManipulationMetrics, ManipulationSourceKind, MissionReport, PerceptionMetrics, PlannerKind,
     PoseError, SafeStopReason, SafeStopRecord, Stage, StageRecord,
 };
-use super::stages::{ApproachStage, StageStep, SubgoalStage};
+use super::stages::{ApproachLimits, ApproachStage, StageStep, SubgoalStage};
 use super::{FILTER_HISTORY_TICKS, MissionConfig, MissionError};
 
 /// What the mission is asked to do.
@@ -372,14 +372,19 @@ where
         &mut self,
         stand_off_m: Option<f64>,
     ) -> Result<Result<(f64, f64), Stop>, MissionError> {
-        let cfg = self.config.approach.to_config(stand_off_m)?;
+        let a = &self.config.approach;
+        let cfg = a.to_config(stand_off_m)?;
         let mut stage = ApproachStage::new(
             cfg,
             self.intrinsics,
             self.robot.base_from_camera,
             self.now,
-            self.config.approach.timeout_s,
-            self.config.approach.max_safe_stop_s,
+            &ApproachLimits {
+                timeout_s: a.timeout_s,
+                max_safe_stop_s: a.max_safe_stop_s,
+                stall_window_s: a.stall_window_s,
+                stall_min_progress_m: a.stall_min_progress_m,
+            },
             self.filter.has_target(),
         )?;
         self.say(&format!(

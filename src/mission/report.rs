@@ -160,6 +160,9 @@ pub enum SafeStopReason {
     SubgoalBlocked,
     /// The approach did not reach `Ready` in time.
     ApproachTimeout,
+    /// The approach commanded forward without getting closer (something out of the
+    /// camera's view holds the base).
+    ApproachStalled,
     /// A device command failed.
     DeviceFault,
     /// The operator interrupted the mission (Ctrl-C).
@@ -168,12 +171,13 @@ pub enum SafeStopReason {
 
 impl SafeStopReason {
     /// The mission's own reasons (besides [`SafeStopReason::Controller`]).
-    const MISSION: [Self; 7] = [
+    const MISSION: [Self; 8] = [
         Self::SafetyFilterStopped,
         Self::ObstacleBlocking,
         Self::SubgoalTimeout,
         Self::SubgoalBlocked,
         Self::ApproachTimeout,
+        Self::ApproachStalled,
         Self::DeviceFault,
         Self::Interrupted,
     ];
@@ -206,6 +210,7 @@ impl SafeStopReason {
             Self::SubgoalTimeout => "subgoal_timeout",
             Self::SubgoalBlocked => "subgoal_blocked",
             Self::ApproachTimeout => "approach_timeout",
+            Self::ApproachStalled => "approach_stalled",
             Self::DeviceFault => "device_fault",
             Self::Interrupted => "interrupted",
         }
@@ -245,6 +250,7 @@ impl core::fmt::Display for SafeStopReason {
             Self::SubgoalTimeout => "sub-goal timeout",
             Self::SubgoalBlocked => "sub-goal blocked",
             Self::ApproachTimeout => "approach timeout",
+            Self::ApproachStalled => "approach stalled",
             Self::DeviceFault => "device fault",
             Self::Interrupted => "interrupted",
         })
@@ -569,7 +575,7 @@ mod tests {
 
     /// Every name the README's report schema lists, as reports written before the mission
     /// reason wrapped the controller's spelled them.
-    const SCHEMA_NAMES: [&str; 16] = [
+    const SCHEMA_NAMES: [&str; 17] = [
         "measurement_timeout",
         "uncertain",
         "no_estimate",
@@ -583,6 +589,7 @@ mod tests {
         "subgoal_timeout",
         "subgoal_blocked",
         "approach_timeout",
+        "approach_stalled",
         "device_fault",
         "interrupted",
         "clock_not_monotonic",

@@ -138,6 +138,7 @@ pub(crate) struct ApproachStage {
     started: Timestamp,
     timeout_s: f64,
     max_safe_stop_s: f64,
+    stall: StallWatch,
     acquired: bool,
     violated: bool,
     last_mode: Option<AamMode>,
@@ -154,8 +155,7 @@ impl ApproachStage {
         intrinsics: CameraIntrinsics,
         base_from_camera: Pose3,
         now: Timestamp,
-        timeout_s: f64,
-        max_safe_stop_s: f64,
+        limits: &ApproachLimits,
         has_target: bool,
     ) -> Result<Self, MissionError> {
         let aam = AamController::new(config, intrinsics, base_from_camera)
@@ -163,8 +163,13 @@ impl ApproachStage {
         Ok(Self {
             aam,
             started: now,
-            timeout_s,
-            max_safe_stop_s,
+            timeout_s: limits.timeout_s,
+            max_safe_stop_s: limits.max_safe_stop_s,
+            stall: StallWatch {
+                window_s: limits.stall_window_s,
+                min_progress_m: limits.stall_min_progress_m,
+                since: None,
+            },
             acquired: has_target,
             violated: false,
             last_mode: None,
@@ -221,6 +226,10 @@ impl ApproachStage {
         if secs_between(self.started, now) >= self.timeout_s {
             return StageStep::Stop(SafeStopReason::ApproachTimeout);
         }
+        let driving = out.mode == AamMode::Approach && out.twist.vx_m_s > STALL_MIN_COMMAND_M_S;
+        if self.stall.stalled(now, driving.then_some(errors).flatten()) {
+            return StageStep::Stop(SafeStopReason::ApproachStalled);
+        }
         StageStep::Continue(tick)
     }
 
@@ -228,6 +237,52 @@ impl ApproachStage {
     /// obstacle for too long) is a violated constraint for the next tick.
     pub(crate) fn filtered(&mut self, blocked: bool) {
         self.violated = blocked;
+    }
+}
+
+/// The approach stage's limits (the mission configuration's `[approach]` section).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct ApproachLimits {
+    /// The stage fails after this long without `Ready`, s.
+    pub(crate) timeout_s: f64,
+    /// One safe stop lasting this long ends the stage, s.
+    pub(crate) max_safe_stop_s: f64,
+    /// Driving forward this long without `stall_min_progress_m` of progress is a stall, s.
+    pub(crate) stall_window_s: f64,
+    /// See `stall_window_s`, m.
+    pub(crate) stall_min_progress_m: f64,
+}
+
+/// A forward command below this does not count as driving for the stall check, m/s.
+const STALL_MIN_COMMAND_M_S: f64 = 0.02;
+
+/// Notices commanding forward without getting closer to the stand-off.
+struct StallWatch {
+    window_s: f64,
+    min_progress_m: f64,
+    /// Since when, and at which `|e_d|`, the base has been driving without progress.
+    since: Option<(Timestamp, f64)>,
+}
+
+impl StallWatch {
+    /// `errors`: this tick's `(e_u, e_d)` while the controller drives forward, `None`
+    /// otherwise (which restarts the watch). `true` once stalled.
+    fn stalled(&mut self, now: Timestamp, errors: Option<(f64, f64)>) -> bool {
+        let Some((_, e_d)) = errors else {
+            self.since = None;
+            return false;
+        };
+        match self.since {
+            Some((_, ref_e_d)) if e_d.abs() < ref_e_d - self.min_progress_m => {
+                self.since = Some((now, e_d.abs()));
+                false
+            }
+            Some((t, _)) => secs_between(t, now) >= self.window_s,
+            None => {
+                self.since = Some((now, e_d.abs()));
+                false
+            }
+        }
     }
 }
 
@@ -341,8 +396,12 @@ mod tests {
                 UnitQuaternion::from_basis_unchecked(&[-Vector3::y(), -Vector3::z(), Vector3::x()]),
             ),
             t(0),
-            timeout_s,
-            max_safe_stop_s,
+            &ApproachLimits {
+                timeout_s,
+                max_safe_stop_s,
+                stall_window_s: 3.0,
+                stall_min_progress_m: 0.02,
+            },
             false,
         )
         .unwrap()
@@ -399,6 +458,25 @@ mod tests {
             panic!("{end:?}");
         };
         assert!(eu.abs() < 1e-9 && ed.abs() < 1e-9, "{eu} {ed}");
+    }
+
+    #[test]
+    fn driving_forward_without_getting_closer_is_a_stall() {
+        // The target stays 2 m ahead while the controller drives at it.
+        let mut stage = approach(30.0, 10.0);
+        let end = (1..2_000u64)
+            .map(|i| stage.step(t(i * 5), Some(&target(t(i * 5), 2.0))))
+            .find(|s| !matches!(s, StageStep::Continue(_)));
+        assert_eq!(end, Some(StageStep::Stop(SafeStopReason::ApproachStalled)));
+        // Getting closer, however slowly above 2 cm per window, is no stall.
+        let mut stage = approach(8.0, 10.0);
+        let end = (1..2_000u64)
+            .map(|i| {
+                let z = 2.0 - 0.01 * (i * 5) as f64 / 1000.0;
+                stage.step(t(i * 5), Some(&target(t(i * 5), z)))
+            })
+            .find(|s| !matches!(s, StageStep::Continue(_)));
+        assert_eq!(end, Some(StageStep::Stop(SafeStopReason::ApproachTimeout)));
     }
 
     #[test]
