@@ -451,3 +451,39 @@ fn a_box_below_the_cameras_view_stalls_the_approach_into_a_safe_stop() {
         .unwrap();
     assert!(approach.end_s - approach.start_s < 20.0, "{approach:?}");
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+    /// Configuration files are outside input: the default file with a few characters
+    /// replaced, removed or inserted loads or is refused with an error, never panics
+    /// (a proptest stand-in for a fuzz target).
+    #[test]
+    fn an_edited_configuration_file_is_refused_or_loads(
+        edits in proptest::collection::vec(
+            (
+                proptest::prelude::any::<proptest::sample::Index>(),
+                proptest::sample::select(vec!['0', '9', '-', '.', 'e', '=', '[', ']', '"', '\n']),
+                0u8..3,
+            ),
+            1..6,
+        ),
+    ) {
+        let mut text: Vec<char> =
+            MissionConfig::default().to_toml_string().unwrap().chars().collect();
+        for (at, c, op) in &edits {
+            let i = at.index(text.len());
+            match op {
+                0 => text[i] = *c,
+                1 => { text.remove(i); }
+                _ => text.insert(i, *c),
+            }
+        }
+        let text: String = text.into_iter().collect();
+        if let Ok(c) = MissionConfig::from_toml_str(&text) {
+            // What loads is valid all the way down.
+            c.validate().unwrap();
+            c.manipulation.gains(None).unwrap();
+        }
+    }
+}
