@@ -25,7 +25,6 @@ mod stats;
 pub use arm::Arm;
 pub use base::{MobileBase, Odometry};
 pub use camera::{RgbdCamera, RgbdFrame};
-#[cfg(feature = "std")]
 pub use clock::{Clock, ManualClock, Pacer};
 #[cfg(feature = "std")]
 pub use clock::{MonotonicClock, WallClockPacer};
