@@ -239,8 +239,10 @@ fn run_step(
 
 fn nav_step() -> impl Strategy<Value = NavStep> {
     prop_oneof![
+        // Forward up to 2 m; reverse (blind: no rear sensing) only up to the default
+        // `max_reverse_m` of 0.5 m.
         (0.1f64..2.0, any::<bool>()).prop_map(|(m, back)| NavStep::Forward {
-            metres: if back { -m } else { m }
+            metres: if back { -m / 4.0 } else { m }
         }),
         (0.05f64..3.0, any::<bool>()).prop_map(|(r, neg)| NavStep::Turn {
             radians: if neg { -r } else { r }
