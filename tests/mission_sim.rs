@@ -462,24 +462,14 @@ proptest::proptest! {
     fn an_edited_configuration_file_is_refused_or_loads(
         edits in proptest::collection::vec(
             (
-                proptest::prelude::any::<proptest::sample::Index>(),
+                proptest::prelude::any::<usize>(),
                 proptest::sample::select(vec!['0', '9', '-', '.', 'e', '=', '[', ']', '"', '\n']),
                 0u8..3,
             ),
             1..6,
         ),
     ) {
-        let mut text: Vec<char> =
-            MissionConfig::default().to_toml_string().unwrap().chars().collect();
-        for (at, c, op) in &edits {
-            let i = at.index(text.len());
-            match op {
-                0 => text[i] = *c,
-                1 => { text.remove(i); }
-                _ => text.insert(i, *c),
-            }
-        }
-        let text: String = text.into_iter().collect();
+        let text = tonav_testkit::edit_text(&MissionConfig::default().to_toml_string().unwrap(), &edits);
         if let Ok(c) = MissionConfig::from_toml_str(&text) {
             // What loads is valid all the way down.
             c.validate().unwrap();

@@ -31,20 +31,11 @@ proptest! {
     fn an_edited_scenario_is_refused_or_runs(
         file in prop::sample::select(vec!["drawer", "lamp", "toilet_lid"]),
         edits in proptest::collection::vec(
-            (any::<prop::sample::Index>(), prop::sample::select(ALPHABET.to_vec()), 0u8..3),
+            (any::<usize>(), prop::sample::select(ALPHABET.to_vec()), 0u8..3),
             1..6,
         ),
     ) {
-        let mut text: Vec<char> = shipped(file).chars().collect();
-        for (at, c, op) in &edits {
-            let i = at.index(text.len());
-            match op {
-                0 => text[i] = *c,
-                1 => { text.remove(i); }
-                _ => text.insert(i, *c),
-            }
-        }
-        let text: String = text.into_iter().collect();
+        let text = tonav_testkit::edit_text(&shipped(file), &edits);
         if let Ok(scenario) = Scenario::from_toml_str(&text)
             && let Ok(sim) = Sim::new(&scenario)
         {
