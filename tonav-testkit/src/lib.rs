@@ -116,6 +116,34 @@ pub fn counter_self_check() -> usize {
     count_thread_allocations(|| drop(std::hint::black_box(vec![1u8; 16]))).1
 }
 
+/// `text` with each edit `(position, c, op)` applied in turn at `position` modulo the
+/// current length: `op` 0 replaces the character there with `c`, 1 removes it, anything
+/// else inserts `c` before it. For "edited file" properties over outside inputs
+/// (scenarios, configuration files).
+///
+/// ```
+/// assert_eq!(tonav_testkit::edit_text("abc", &[(1, 'x', 0), (0, '-', 1), (9, '!', 2)]), "x!c");
+/// ```
+#[must_use]
+pub fn edit_text(text: &str, edits: &[(usize, char, u8)]) -> String {
+    let mut chars: Vec<char> = text.chars().collect();
+    for &(at, c, op) in edits {
+        if chars.is_empty() {
+            chars.push(c);
+            continue;
+        }
+        let i = at % chars.len();
+        match op {
+            0 => chars[i] = c,
+            1 => {
+                chars.remove(i);
+            }
+            _ => chars.insert(i, c),
+        }
+    }
+    chars.into_iter().collect()
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -171,32 +199,4 @@ mod tests {
         assert!(theirs >= 1, "the other thread's counter missed it");
         assert!(all >= ours + theirs, "the process-wide counter missed it");
     }
-}
-
-/// `text` with each edit `(position, c, op)` applied in turn at `position` modulo the
-/// current length: `op` 0 replaces the character there with `c`, 1 removes it, anything
-/// else inserts `c` before it. For "edited file" properties over outside inputs
-/// (scenarios, configuration files).
-///
-/// ```
-/// assert_eq!(tonav_testkit::edit_text("abc", &[(1, 'x', 0), (0, '-', 1), (9, '!', 2)]), "x!c");
-/// ```
-#[must_use]
-pub fn edit_text(text: &str, edits: &[(usize, char, u8)]) -> String {
-    let mut chars: Vec<char> = text.chars().collect();
-    for &(at, c, op) in edits {
-        if chars.is_empty() {
-            chars.push(c);
-            continue;
-        }
-        let i = at % chars.len();
-        match op {
-            0 => chars[i] = c,
-            1 => {
-                chars.remove(i);
-            }
-            _ => chars.insert(i, c),
-        }
-    }
-    chars.into_iter().collect()
 }
