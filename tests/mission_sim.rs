@@ -14,6 +14,10 @@ use tonav::sim::Scenario;
 use tonav::sim::scenario::{BoxSpec, ObstacleSpec, Window};
 
 fn run(scenario: &Scenario, seed: u64, record: bool) -> SimRun {
+    run_with(scenario, &MissionConfig::default(), seed, record)
+}
+
+fn run_with(scenario: &Scenario, config: &MissionConfig, seed: u64, record: bool) -> SimRun {
     let options = SimRunOptions {
         seed: Some(seed),
         record_trace: record,
@@ -22,7 +26,7 @@ fn run(scenario: &Scenario, seed: u64, record: bool) -> SimRun {
     let mut lines = Vec::new();
     let run = run_scenario(
         scenario,
-        &MissionConfig::default(),
+        config,
         &options,
         &mut |_, l| lines.push(l.to_owned()),
         &AtomicBool::new(false),
@@ -241,6 +245,8 @@ fn a_configuration_file_written_by_0_1_still_reads_and_means_the_same() {
     assert_eq!(
         added,
         [
+            "obstacle_memory_s = 10.0",
+            "obstacle_memory_range_m = 1.5",
             "max_reverse_m = 0.5",
             "max_reverse_speed_m_s = 0.1",
             "stall_window_s = 3.0",
@@ -294,6 +300,17 @@ fn configuration_round_trips_and_bad_fields_are_named() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("approach.ready_dwell_s"), "{err}");
+    for (field, value) in [
+        ("obstacle_memory_s", "-1.0"),
+        ("obstacle_memory_s", "nan"),
+        ("obstacle_memory_range_m", "0.0"),
+        ("obstacle_memory_range_m", "1e300"),
+    ] {
+        let err = MissionConfig::from_toml_str(&format!("[perception]\n{field} = {value}\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(&format!("perception.{field}")), "{err}");
+    }
     // Gains the Piper's MIT frame cannot carry are refused at load (they used to pass
     // `config --check` and abort the mission after the approach).
     let mut big_kp = MissionConfig::default();
@@ -423,8 +440,9 @@ fn a_slow_segmenter_needs_the_documented_tuning() {
 /// A low box on the approach line, below the camera's view once the base is close: the
 /// approach used to drive into it until its 40 s timeout (tens of thousands of contact
 /// steps); now the stall is a safe stop of its own within seconds.
-#[test]
-fn a_box_below_the_cameras_view_stalls_the_approach_into_a_safe_stop() {
+/// The drawer scenario with a 0.3 m box on the approach line: it leaves a level camera's
+/// view ~0.16 m before the base reaches it.
+fn drawer_with_a_low_box() -> Scenario {
     let mut s = scenario("drawer.toml");
     s.faults.obstacles.push(ObstacleSpec {
         shape: BoxSpec {
@@ -436,7 +454,26 @@ fn a_box_below_the_cameras_view_stalls_the_approach_into_a_safe_stop() {
         },
         appear_s: 0.0,
     });
-    let r = run(&s, 1, false).report;
+    s
+}
+
+#[test]
+fn a_box_that_left_the_view_is_remembered_and_never_touched() {
+    let r = run(&drawer_with_a_low_box(), 1, false).report;
+    assert!(!r.navigation_success);
+    let last = r.safe_stops.last().unwrap();
+    assert!(last.terminal && last.stage == Stage::Approach, "{last:?}");
+    assert_eq!(last.reason, SafeStopReason::ObstacleBlocking);
+    // Without the obstacle memory: 2 940 contact steps until the stall stop.
+    assert_eq!(r.base_collisions, Some(0));
+}
+
+#[test]
+fn a_box_below_the_cameras_view_stalls_the_approach_into_a_safe_stop() {
+    // Without the obstacle memory only the stall detection stops the base.
+    let mut config = MissionConfig::default();
+    config.perception.obstacle_memory_s = 0.0;
+    let r = run_with(&drawer_with_a_low_box(), &config, 1, false).report;
     assert!(!r.navigation_success);
     let last = r.safe_stops.last().unwrap();
     assert!(last.terminal && last.stage == Stage::Approach, "{last:?}");

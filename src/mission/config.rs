@@ -110,6 +110,13 @@ pub struct PerceptionSettings {
     pub obstacle_radius_m: f64,
     /// At most this many (nearest) depth points constrain the safety filter. Default 24.
     pub obstacle_max_points: usize,
+    /// Depth points that left the camera's view (below it, beside it after a turn, or
+    /// closer than `min_depth_m`) still constrain the safety filter for this long, s
+    /// (0: only what the newest frame sees). Default 10; at most 600.
+    pub obstacle_memory_s: f64,
+    /// Remembered points farther than this from the base are forgotten, m. Default 1.5
+    /// (the safety filter's default `influence_m`); at most 10.
+    pub obstacle_memory_range_m: f64,
 }
 
 impl Default for PerceptionSettings {
@@ -126,6 +133,8 @@ impl Default for PerceptionSettings {
             obstacle_max_height_m: 1.0,
             obstacle_radius_m: 0.02,
             obstacle_max_points: 24,
+            obstacle_memory_s: 10.0,
+            obstacle_memory_range_m: 1.5,
         }
     }
 }
@@ -739,6 +748,18 @@ impl MissionConfig {
             ));
         }
         non_negative("perception.obstacle_radius_m", p.obstacle_radius_m)?;
+        if !(0.0..=600.0).contains(&p.obstacle_memory_s) {
+            return Err(MissionError::config(
+                "perception.obstacle_memory_s",
+                format!("must be in [0, 600] s, got {}", p.obstacle_memory_s),
+            ));
+        }
+        if !(p.obstacle_memory_range_m > 0.0 && p.obstacle_memory_range_m <= 10.0) {
+            return Err(MissionError::config(
+                "perception.obstacle_memory_range_m",
+                format!("must be in (0, 10] m, got {}", p.obstacle_memory_range_m),
+            ));
+        }
         self.filter.to_config()?;
         self.check_filter_history()?;
         self.subgoal

@@ -9,7 +9,8 @@
 //!
 //! 1. odometry → camera motion → [`tonav_filter::EgoMotionKf::predict`];
 //! 2. new camera frames → segmentation requests (every few frames) and the depth cloud
-//!    (the safety filter's point obstacles); late masks → median pixel and depth →
+//!    (the safety filter's point obstacles, with the points that left the view kept by
+//!    an obstacle memory); late masks → median pixel and depth →
 //!    [`tonav_filter::PointObservation`] stamped with the *capture* time →
 //!    [`tonav_filter::EgoMotionKf::update`] (the configured delay mode);
 //! 3. the stage's controller: the [`tonav_control::SubgoalExecutor`] for the plan's
@@ -34,6 +35,7 @@ mod devices;
 mod error;
 mod manipulation;
 mod manipulation_meter;
+mod obstacle_memory;
 mod perception;
 mod pipeline;
 mod report;

@@ -1,6 +1,7 @@
 //! The mission's perception front end: the depth of recent frames kept until the
-//! segmenter answers for them, the depth-cloud obstacles for the safety filter, and a
-//! late mask turned into the estimator's observation of the target.
+//! segmenter answers for them, the depth-cloud obstacles for the safety filter (with the
+//! [`ObstacleMemory`] of those that left the view), and a late mask turned into the
+//! estimator's observation of the target.
 //!
 //! It owns no device and no estimator: the mission loop hands it each frame and each
 //! answer, fuses what it returns and counts the outcomes.
@@ -15,6 +16,7 @@ use tonav_core::{
 use tonav_filter::PointObservation;
 use tonav_hw::RgbdFrame;
 
+use super::obstacle_memory::{FrameView, ObstacleMemory};
 use super::{MissionError, PerceptionSettings};
 
 /// The latest camera frames' depth, kept until the segmenter answers for them.
@@ -67,6 +69,7 @@ pub(crate) struct PerceptionFrontEnd {
     scratch: Vec<f32>,
     obstacles: Vec<Obstacle>,
     clearance_m: f64,
+    memory: ObstacleMemory,
 }
 
 impl PerceptionFrontEnd {
@@ -98,23 +101,33 @@ impl PerceptionFrontEnd {
             scratch: vec![0.0; (w as usize) * (h as usize)],
             obstacles: Vec::new(),
             clearance_m: f64::INFINITY,
+            memory: ObstacleMemory::new(
+                settings.obstacle_memory_s,
+                settings.obstacle_memory_range_m,
+            ),
         })
     }
 
-    /// The obstacles near the footprint from the newest frame's depth cloud (base frame).
+    /// The obstacles near the footprint (base frame): the newest frame's depth cloud and
+    /// the remembered points that left the view.
     pub(crate) fn obstacles(&self) -> &[Obstacle] {
         &self.obstacles
     }
 
-    /// Smallest clearance from the footprint to the newest depth cloud, m (infinite:
-    /// no point in range).
+    /// Smallest clearance from the footprint to the newest depth cloud and the remembered
+    /// points, m (infinite: no point in range).
     pub(crate) fn clearance_m(&self) -> f64 {
         self.clearance_m
     }
 
-    /// Takes a camera frame: a new one has its depth kept (the oldest of
-    /// [`DEPTH_FRAMES`] dropped) and the obstacle cloud rebuilt from it.
-    pub(crate) fn on_frame(&mut self, frame: &RgbdFrame<'_>) -> FrameOutcome {
+    /// Takes a camera frame, seen from a base at `world_from_base` (odometry): a new one
+    /// has its depth kept (the oldest of [`DEPTH_FRAMES`] dropped) and the obstacle cloud
+    /// rebuilt from it and the memory.
+    pub(crate) fn on_frame(
+        &mut self,
+        frame: &RgbdFrame<'_>,
+        world_from_base: &Pose3,
+    ) -> FrameOutcome {
         if self.last_frame == Some(frame.stamp) {
             return FrameOutcome::Repeated;
         }
@@ -132,7 +145,16 @@ impl PerceptionFrontEnd {
         };
         depth.clear();
         depth.extend((0..n).map(|i| frame.depth.depth_m(i).map_or(f32::NAN, |d| d as f32)));
-        let points = self.obstacle_points(&frame.intrinsics, &depth);
+        let cloud = self.obstacle_points(&frame.intrinsics, &depth);
+        let view = FrameView {
+            intrinsics: &frame.intrinsics,
+            depth_m: &depth,
+            range: &self.range,
+            world_from_camera: world_from_base * self.base_from_camera,
+        };
+        let points = self
+            .memory
+            .update(frame.stamp, world_from_base, &view, &cloud);
         let radius = self.settings.obstacle_radius_m;
         self.clearance_m = points
             .iter()
@@ -268,13 +290,13 @@ mod tests {
         let color = vec![0u8; (W * H * 3) as usize];
         let far = vec![f32::NAN; (W * H) as usize];
         assert_eq!(
-            fe.on_frame(&frame(0, &far, &color)),
+            fe.on_frame(&frame(0, &far, &color), &Pose3::identity()),
             FrameOutcome::New { submit: true }
         );
         assert!(fe.obstacles().is_empty() && fe.clearance_m().is_infinite());
         // A wall 1.0 m ahead of the camera: 1.0 - 0.35 m (half length) from the footprint.
         let wall = vec![1.0f32; (W * H) as usize];
-        fe.on_frame(&frame(33, &wall, &color));
+        fe.on_frame(&frame(33, &wall, &color), &Pose3::identity());
         let expected = 1.0 - 0.35 - PerceptionSettings::default().obstacle_radius_m;
         assert!(
             (fe.clearance_m() - expected).abs() < 1e-6,
@@ -282,10 +304,42 @@ mod tests {
             fe.clearance_m()
         );
         assert!(!fe.obstacles().is_empty());
+        // The wall gone (the frame sees 3 m deep where it was): not remembered.
+        fe.on_frame(
+            &frame(66, &vec![3.0f32; (W * H) as usize], &color),
+            &Pose3::identity(),
+        );
+        let behind = 3.0 - 0.35 - PerceptionSettings::default().obstacle_radius_m;
+        assert!(
+            (fe.clearance_m() - behind).abs() < 1e-6,
+            "{}",
+            fe.clearance_m()
+        );
+        fe.on_frame(&frame(99, &wall, &color), &Pose3::identity());
         // The same exposure again is not a new frame.
         assert_eq!(
-            fe.on_frame(&frame(33, &wall, &color)),
+            fe.on_frame(&frame(99, &wall, &color), &Pose3::identity()),
             FrameOutcome::Repeated
+        );
+    }
+
+    #[test]
+    fn a_wall_the_frame_no_longer_measures_is_still_an_obstacle() {
+        let mut fe = front_end(1);
+        let color = vec![0u8; (W * H * 3) as usize];
+        let wall = vec![0.5f32; (W * H) as usize];
+        fe.on_frame(&frame(0, &wall, &color), &Pose3::identity());
+        let seen = fe.clearance_m();
+        // 0.1 m closer, and the frame has no valid depth (a dropout, or nearer than
+        // min_depth_m on a camera mounted farther back).
+        let none = vec![f32::NAN; (W * H) as usize];
+        let closer = Isometry3::translation(0.1, 0.0, 0.0);
+        fe.on_frame(&frame(33, &none, &color), &closer);
+        let expected = seen - 0.1;
+        assert!(
+            (fe.clearance_m() - expected).abs() < 1e-6,
+            "{} vs {expected}",
+            fe.clearance_m()
         );
     }
 
@@ -295,10 +349,12 @@ mod tests {
         let color = vec![0u8; (W * H * 3) as usize];
         let depth = vec![2.0f32; (W * H) as usize];
         let submitted: Vec<bool> = (0..6)
-            .map(|i| match fe.on_frame(&frame(i * 33, &depth, &color)) {
-                FrameOutcome::New { submit } => submit,
-                FrameOutcome::Repeated => panic!("frame {i} repeated"),
-            })
+            .map(
+                |i| match fe.on_frame(&frame(i * 33, &depth, &color), &Pose3::identity()) {
+                    FrameOutcome::New { submit } => submit,
+                    FrameOutcome::Repeated => panic!("frame {i} repeated"),
+                },
+            )
             .collect();
         assert_eq!(submitted, [false, false, true, false, false, true]);
     }
@@ -309,7 +365,7 @@ mod tests {
         let color = vec![0u8; (W * H * 3) as usize];
         for i in 0..3 {
             let depth = vec![1.0 + i as f32; (W * H) as usize];
-            fe.on_frame(&frame(i * 33, &depth, &color));
+            fe.on_frame(&frame(i * 33, &depth, &color), &Pose3::identity());
         }
         let mut bits = vec![0u8; (W * H) as usize];
         for v in 10..14 {
@@ -331,7 +387,7 @@ mod tests {
         // After DEPTH_FRAMES newer frames, the frame's depth is gone.
         let depth = vec![1.0f32; (W * H) as usize];
         for i in 3..(3 + DEPTH_FRAMES as u64) {
-            fe.on_frame(&frame(i * 33, &depth, &color));
+            fe.on_frame(&frame(i * 33, &depth, &color), &Pose3::identity());
         }
         assert_eq!(
             fe.sighting(at, Some(&mask)).unwrap_err(),
@@ -339,7 +395,7 @@ mod tests {
         );
         // A mask on a frame without valid depth gives nothing.
         let none = vec![f32::NAN; (W * H) as usize];
-        fe.on_frame(&frame(10_000, &none, &color));
+        fe.on_frame(&frame(10_000, &none, &color), &Pose3::identity());
         let at = Timestamp::from_millis(10_000).unwrap();
         assert_eq!(fe.sighting(at, Some(&mask)).unwrap_err(), Unusable::NoDepth);
     }

@@ -173,7 +173,7 @@ where
             .camera
             .capture()
             .map_err(|e| MissionError::device("camera", &e))?;
-        if self.front_end.on_frame(&frame) == (FrameOutcome::New { submit: true }) {
+        if self.front_end.on_frame(&frame, &self.odom) == (FrameOutcome::New { submit: true }) {
             self.robot
                 .segmenter
                 .submit(&frame, &self.query)
