@@ -125,7 +125,7 @@ impl ObstacleMemory {
             let mut by_age: Vec<(Timestamp, Voxel)> =
                 self.cells.iter().map(|(k, (t, _))| (*t, *k)).collect();
             // Newest first; the oldest beyond the bound are forgotten.
-            by_age.sort_unstable_by(|a, b| b.0.cmp(&a.0));
+            by_age.sort_unstable_by_key(|&(seen, _)| std::cmp::Reverse(seen));
             for (_, k) in &by_age[MEMORY_POINTS..] {
                 self.cells.remove(k);
             }
