@@ -180,50 +180,89 @@ fn stopping_a_recording_session_never_loses_the_recorder_result() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-#[test]
-fn ctrl_c_during_a_recording_keeps_every_finished_episode() {
-    use std::sync::Arc;
-    use std::sync::atomic::{AtomicBool, Ordering};
-    let scenario = drawer();
-    let dir = std::env::temp_dir().join(format!("tonav-teleop-sigint-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let spec = tonav::dataset::DatasetSpec::piper_arm(30, Some((160, 120)));
-    let writer = tonav::dataset::DatasetWriter::create(&dir, spec).unwrap();
-    let fast = OperatorConfig {
+/// A dataset with one finished episode (fast operator), for the interrupt property, and
+/// how long that episode took on the wall clock.
+fn dataset_with_one_episode() -> &'static (std::path::PathBuf, std::time::Duration) {
+    static DATASET: std::sync::OnceLock<(std::path::PathBuf, std::time::Duration)> =
+        std::sync::OnceLock::new();
+    DATASET.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("tonav-teleop-sigint-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let spec = tonav::dataset::DatasetSpec::piper_arm(30, Some((160, 120)));
+        let writer = tonav::dataset::DatasetWriter::create(&dir, spec).unwrap();
+        let started = std::time::Instant::now();
+        run_sim_episode(
+            &drawer(),
+            0,
+            &TeleopConfig::coupled(),
+            &fast_operator(),
+            Some(writer),
+        )
+        .unwrap();
+        (dir, started.elapsed())
+    })
+}
+
+fn fast_operator() -> OperatorConfig {
+    OperatorConfig {
         speed: 4.0,
         ..OperatorConfig::default()
-    };
-    let config = TeleopConfig::coupled();
-    let ep = run_sim_episode(&scenario, 0, &config, &fast, Some(writer)).unwrap();
-    let (_, frames) = ep.recorded.unwrap();
-    // Interrupted at different moments of the next episode (each time on a writer
-    // reopened from disk, as a new `tonav teleop --record` run would).
-    for (k, after_ms) in [5_u64, 60, 150, 320, 700].into_iter().enumerate() {
-        let writer = tonav::dataset::DatasetWriter::open(&dir).unwrap();
+    }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig {
+        cases: 20,
+        ..proptest::prelude::ProptestConfig::default()
+    })]
+
+    /// Ctrl-C at 20 random moments of a recording (from its start to a little past its
+    /// end), each time on the writer reopened from disk as a new `tonav teleop --record`
+    /// run would: the dataset always opens and holds every episode that finished, each
+    /// whole; the one in progress is discarded.
+    #[test]
+    fn ctrl_c_at_any_moment_keeps_every_finished_episode(moment in 0.0f64..1.2) {
+        use std::sync::Arc;
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let (dir, episode_time) = dataset_with_one_episode();
+        let before = Dataset::open(dir).unwrap();
+        let before_episodes = before.info().total_episodes as usize;
+        let before_frames: Vec<usize> = (0..before_episodes)
+            .map(|e| before.read_episode(e).unwrap().frames.len())
+            .collect();
+        let writer = tonav::dataset::DatasetWriter::open(dir).unwrap();
         let interrupt = Arc::new(AtomicBool::new(false));
         let flag = Arc::clone(&interrupt);
+        let after = episode_time.mul_f64(moment);
         let stopper = std::thread::spawn(move || {
-            std::thread::sleep(std::time::Duration::from_millis(after_ms));
+            std::thread::sleep(after);
             flag.store(true, Ordering::Relaxed);
         });
         let r = run_sim_episode_with(
-            &scenario,
-            k as u64,
-            &config,
-            &fast,
+            &drawer(),
+            before_episodes as u64,
+            &TeleopConfig::coupled(),
+            &fast_operator(),
             Some(writer),
             &interrupt,
         );
         stopper.join().unwrap();
-        assert!(
-            matches!(r, Err(TeleopError::Interrupted)),
-            "after {after_ms} ms: {r:?}"
-        );
-        let d = Dataset::open(&dir).unwrap();
-        assert_eq!(d.info().total_episodes, 1, "after {after_ms} ms");
-        assert_eq!(d.read_episode(0).unwrap().frames.len() as u64, frames);
+        let d = Dataset::open(dir).unwrap();
+        let finished = match r {
+            Err(TeleopError::Interrupted) => None,
+            Ok(ep) => Some(ep.recorded.unwrap().1),
+            Err(e) => panic!("after {after:?}: {e}"),
+        };
+        let expected = (before_episodes + usize::from(finished.is_some())) as u64;
+        proptest::prop_assert_eq!(d.info().total_episodes, expected, "after {:?}", after);
+        for (e, n) in before_frames.iter().enumerate() {
+            proptest::prop_assert_eq!(d.read_episode(e).unwrap().frames.len(), *n);
+        }
+        if let Some(frames) = finished {
+            let last = d.read_episode(before_episodes).unwrap();
+            proptest::prop_assert_eq!(last.frames.len() as u64, frames);
+        }
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
