@@ -266,6 +266,46 @@ proptest::proptest! {
 }
 
 #[test]
+fn recordings_that_cannot_be_made_are_refused_before_anything_runs() {
+    use tonav::teleop::sim::{TeleopCommand, open_recording, run_command};
+    let dir = std::env::temp_dir().join(format!("tonav-teleop-upfront-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let tasks = vec![
+        ("drawer".to_owned(), common::scenario_path("drawer.toml")),
+        ("lamp".to_owned(), common::scenario_path("lamp.toml")),
+    ];
+    // The second task's dataset holds position-only demonstrations: a coupled recording
+    // of both tasks is refused before the first task's statistics run.
+    let spec = tonav::dataset::DatasetSpec::piper_arm(30, None);
+    drop(open_recording(&dir.join("lamp"), spec, true, &mut |_| {}).unwrap());
+    let mut lines = Vec::new();
+    let cmd = TeleopCommand {
+        tasks: tasks.clone(),
+        record: Some(dir.clone()),
+        position_only: false,
+        episodes: 1,
+    };
+    let err = run_command(&cmd, &mut |l| lines.push(l.to_owned())).unwrap_err();
+    assert!(matches!(err, TeleopError::InvalidConfig { .. }), "{err}");
+    assert!(
+        lines.is_empty(),
+        "work was done before the refusal: {lines:?}"
+    );
+    // A record directory that is a file.
+    let file = dir.join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let cmd = TeleopCommand {
+        record: Some(file),
+        ..cmd
+    };
+    let mut lines = Vec::new();
+    assert!(run_command(&cmd, &mut |l| lines.push(l.to_owned())).is_err());
+    assert!(lines.is_empty(), "{lines:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn coupled_and_position_only_demonstrations_never_mix_in_one_dataset() {
     use tonav::teleop::sim::{COUPLED, TELEOP_MODE_KEY, open_recording};
     let dir = std::env::temp_dir().join(format!("tonav-teleop-modes-{}", std::process::id()));

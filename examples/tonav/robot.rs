@@ -136,6 +136,10 @@ fn dry(
         "    nothing is sent to hardware; sensing from the simulator; manipulation: \
          scripted demonstrator through the chunk executor and the impedance law"
     );
+    if let Some(file) = m.get_one::<String>("frames") {
+        // Refused before the run, not after it.
+        super::check_output_file(Path::new(file))?;
+    }
     let log = CommandLog::new();
     let run = dry_run(
         &scenario,

@@ -239,6 +239,9 @@ pub struct TeleopCommand {
 /// at 1x and 2x speed, contact-free, printing lag, RMS error and loop jitter), then with `record`
 /// `episodes` recorded episodes (1x, seeds 0, 1, ...; at 2x the follower lags enough
 /// to miss the lamp button and the toilet lid), printing each dataset's size. Lines go to `out`.
+/// Every scenario is read and every recording opened (created, or checked for its
+/// teleoperation mode) before anything runs, so a bad file or an unwritable or
+/// mixed-mode dataset is refused at once.
 ///
 /// # Errors
 /// Scenario, simulator and recording errors.
@@ -257,8 +260,31 @@ pub fn run_command_with(
     out: &mut dyn FnMut(&str),
     interrupt: &Arc<AtomicBool>,
 ) -> Result<(), TeleopError> {
+    let config = if cmd.position_only {
+        TeleopConfig::position_only()
+    } else {
+        TeleopConfig::coupled()
+    };
+    // Every scenario read and every recording opened before any work, so that a bad file
+    // or an unwritable or mixed-mode dataset is refused up front, not after the others.
+    let mut tasks = Vec::with_capacity(cmd.tasks.len());
     for (name, file) in &cmd.tasks {
         let scenario = Scenario::from_file(file).map_err(sim_err)?;
+        let writer = match &cmd.record {
+            Some(dir) => {
+                let (w, h) = Sim::new(&scenario)
+                    .and_then(|s| s.camera())
+                    .map(|c| tonav_hw::RgbdCamera::intrinsics(&c).size())
+                    .map_err(sim_err)?;
+                let spec = DatasetSpec::piper_arm(config.record_rate_hz, Some((w, h)));
+                let root = dir.join(name);
+                Some((open_recording(&root, spec, cmd.position_only, out)?, root))
+            }
+            None => None,
+        };
+        tasks.push((name, scenario, writer));
+    }
+    for (name, scenario, recording) in tasks {
         for speed in [1.0, 2.0] {
             let operator = OperatorConfig {
                 speed,
@@ -280,19 +306,7 @@ pub fn run_command_with(
                 out(&format!("{name} {speed}x {mode:>13}: {}", ep.stats));
             }
         }
-        if let Some(dir) = &cmd.record {
-            let root = dir.join(name);
-            let config = if cmd.position_only {
-                TeleopConfig::position_only()
-            } else {
-                TeleopConfig::coupled()
-            };
-            let (w, h) = Sim::new(&scenario)
-                .and_then(|s| s.camera())
-                .map(|c| tonav_hw::RgbdCamera::intrinsics(&c).size())
-                .map_err(sim_err)?;
-            let spec = DatasetSpec::piper_arm(config.record_rate_hz, Some((w, h)));
-            let mut writer = open_recording(&root, spec, cmd.position_only, out)?;
+        if let Some((mut writer, root)) = recording {
             for e in 0..cmd.episodes {
                 let operator = OperatorConfig::default();
                 let ep = run_sim_episode_with(
