@@ -4,6 +4,8 @@
 #   .ci/fuzz.sh            build, seed and run every target for FUZZ_SECONDS (default 20)
 #   .ci/fuzz.sh seeds      only write the seed corpora (fuzz/corpus/<target>/)
 #   FUZZ_SECONDS=600 .ci/fuzz.sh   a longer run by hand
+#   FUZZ_DEV=1 .ci/fuzz.sh         unoptimised build (what CI runs: it builds in about
+#                                  half the time; inputs run slower)
 # Prints the executions per target (libFuzzer's "Done N runs") and fails on a finding
 # (its reproducer stays in fuzz/artifacts/<target>/). Needs a nightly toolchain (the one
 # pinned for Miri) and cargo-fuzz, which it installs if missing.
@@ -50,12 +52,14 @@ if ! cargo fuzz --version 2>/dev/null | grep -q "$CARGO_FUZZ_VERSION"; then
   cargo install cargo-fuzz --version "$CARGO_FUZZ_VERSION" --locked
 fi
 
+profile=()
+[ "${FUZZ_DEV:-0}" = 1 ] && profile=(--dev)
 cd fuzz
-cargo +"$FUZZ_TOOLCHAIN" fuzz build
+cargo +"$FUZZ_TOOLCHAIN" fuzz build "${profile[@]}"
 summary=()
 for t in "${TARGETS[@]}"; do
   log=$(mktemp)
-  if ! cargo +"$FUZZ_TOOLCHAIN" fuzz run "$t" "corpus/$t" -- \
+  if ! cargo +"$FUZZ_TOOLCHAIN" fuzz run "${profile[@]}" "$t" "corpus/$t" -- \
     -max_total_time="$FUZZ_SECONDS" -rss_limit_mb=2048 -print_final_stats=1 >"$log" 2>&1; then
     tail -n 40 "$log"
     echo "!! fuzz target $t found a failure (reproducer in fuzz/artifacts/$t/)" >&2

@@ -7,7 +7,7 @@ use libfuzzer_sys::fuzz_target;
 use tonav_core::{TimeDelta, Timestamp};
 use tonav_hw::can::{CanBus, CanFrame, InMemoryBus};
 use tonav_hw::piper::{MitCodec, PiperArm, PiperConfig, decode_feedback};
-use tonav_hw::{Arm, ManualClock};
+use tonav_hw::{Arm, Gripper, ManualClock};
 
 fuzz_target!(|data: &[u8]| {
     let clock = ManualClock::new(Timestamp::ZERO);
