@@ -1,14 +1,14 @@
 //! Fuzzes the LeRobot v3 dataset reader: the committed LeRobot-written fixture with one
 //! of its five files replaced by the input (its first byte picks the file) opens or is
-//! refused with an error, and reading every episode, its velocity labels and every
-//! image returns, never panics. Seeds: `.ci/fuzz.sh seeds` (the fixture's own files).
+//! refused with an error, and `Dataset::verify` (every episode, its velocity labels and
+//! every image) returns, never panics. Seeds: `.ci/fuzz.sh seeds` (the fixture's own files).
 #![no_main]
 
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use libfuzzer_sys::fuzz_target;
-use tonav_dataset::{Dataset, FeatureValue, velocity_labels};
+use tonav_dataset::Dataset;
 
 const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../tonav-dataset/tests/dataset_fixture_lerobot");
 
@@ -40,20 +40,7 @@ fuzz_target!(|data: &[u8]| {
         std::fs::copy(PathBuf::from(FIXTURE).join(f), &to).expect("fixture file");
     }
     std::fs::write(dir.join(FILES[usize::from(which) % FILES.len()]), bytes).expect("temp file");
-    let Ok(d) = Dataset::open(dir) else {
-        return;
-    };
-    for i in 0..d.episodes().len() {
-        let Ok(episode) = d.read_episode(i) else {
-            continue;
-        };
-        let _ = velocity_labels(&episode, d.info().fps);
-        for frame in &episode.frames {
-            for value in frame.values.values() {
-                if let FeatureValue::Image(image) = value {
-                    let _ = image.decode_png();
-                }
-            }
-        }
+    if let Ok(d) = Dataset::open(dir) {
+        let _ = d.verify();
     }
 });

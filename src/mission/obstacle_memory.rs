@@ -143,22 +143,10 @@ impl ObstacleMemory {
 
 #[cfg(test)]
 mod tests {
-    use tonav_core::nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+    use tonav_core::nalgebra::Isometry3;
 
+    use super::super::perception::tests::{H, W, base_from_camera, intrinsics};
     use super::*;
-
-    const W: u32 = 32;
-    const H: u32 = 24;
-
-    fn intrinsics() -> CameraIntrinsics {
-        CameraIntrinsics::new(30.0, 30.0, 16.0, 12.0, W, H).unwrap()
-    }
-
-    /// A camera looking along the base's x axis from 0.4 m height.
-    fn base_from_camera() -> Pose3 {
-        let r = UnitQuaternion::from_basis_unchecked(&[-Vector3::y(), -Vector3::z(), Vector3::x()]);
-        Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.4), r)
-    }
 
     fn at(x: f64) -> Pose3 {
         Isometry3::translation(x, 0.0, 0.0)

@@ -242,21 +242,23 @@ impl PerceptionFrontEnd {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use tonav_core::nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
     use tonav_core::{DepthImage, RgbImage};
 
     use super::*;
 
-    const W: u32 = 32;
-    const H: u32 = 24;
+    /// The test camera's image size, px.
+    pub(in crate::mission) const W: u32 = 32;
+    pub(in crate::mission) const H: u32 = 24;
 
-    fn intrinsics() -> CameraIntrinsics {
+    /// A small test camera (60 deg wide).
+    pub(in crate::mission) fn intrinsics() -> CameraIntrinsics {
         CameraIntrinsics::new(30.0, 30.0, 16.0, 12.0, W, H).unwrap()
     }
 
     /// A camera looking along the base's x axis (optical z = base x) from 0.4 m height.
-    fn base_from_camera() -> Pose3 {
+    pub(in crate::mission) fn base_from_camera() -> Pose3 {
         let r = UnitQuaternion::from_basis_unchecked(&[-Vector3::y(), -Vector3::z(), Vector3::x()]);
         Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.4), r)
     }

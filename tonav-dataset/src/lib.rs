@@ -62,7 +62,9 @@ mod writer;
 
 pub use image::{EncodedImage, RgbFrame};
 pub use info::{CODEBASE_VERSION, DatasetInfo, FeatureSpec};
-pub use reader::{Dataset, Episode, EpisodeMeta, FeatureValue, RecordedFrame, velocity_labels};
+pub use reader::{
+    Dataset, DatasetSummary, Episode, EpisodeMeta, FeatureValue, RecordedFrame, velocity_labels,
+};
 pub use stats::FeatureStats;
 pub use writer::{DatasetSpec, DatasetWriter, EpisodeSummary, Frame};
 

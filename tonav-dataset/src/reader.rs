@@ -8,6 +8,17 @@ use super::stats::FeatureStats;
 use super::table::{as_f64, as_f64_list, as_i64, as_image, as_str, field, read_rows};
 use super::{ACTION, ACTION_VELOCITY, DatasetError, EncodedImage, STATE};
 
+/// What [`Dataset::verify`] read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DatasetSummary {
+    /// Episodes read.
+    pub episodes: usize,
+    /// Frames read, over all episodes.
+    pub frames: usize,
+    /// Images decoded, over all frames and cameras.
+    pub images: usize,
+}
+
 /// One row of `meta/episodes/...parquet`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct EpisodeMeta {
@@ -255,6 +266,31 @@ impl Dataset {
     #[must_use]
     pub fn stats(&self) -> &BTreeMap<String, FeatureStats> {
         &self.stats
+    }
+
+    /// Reads the whole dataset as a trainer would: every episode, its velocity labels
+    /// and every image decoded. Stops at the first error. Use it to check a dataset
+    /// before training on it.
+    ///
+    /// # Errors
+    /// As [`Dataset::read_episode`], [`velocity_labels`] and [`EncodedImage::decode_png`].
+    pub fn verify(&self) -> Result<DatasetSummary, DatasetError> {
+        let mut summary = DatasetSummary::default();
+        for i in 0..self.episodes.len() {
+            let episode = self.read_episode(i)?;
+            velocity_labels(&episode, self.info.fps)?;
+            for frame in &episode.frames {
+                for value in frame.values.values() {
+                    if let FeatureValue::Image(image) = value {
+                        image.decode_png()?;
+                        summary.images += 1;
+                    }
+                }
+            }
+            summary.episodes += 1;
+            summary.frames += episode.frames.len();
+        }
+        Ok(summary)
     }
 
     /// Reads one episode's frames from its data file.

@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use proptest::prelude::*;
-use tonav_dataset::{Dataset, FeatureValue, velocity_labels};
+use tonav_dataset::Dataset;
 
 const FILES: [&str; 5] = [
     "meta/info.json",
@@ -40,22 +40,25 @@ fn corrupted_copy(file: &str, bytes: &[u8], case: u64) -> PathBuf {
 
 /// Opens `dir` and reads everything in it, ignoring errors.
 fn read_everything(dir: &Path) {
-    let Ok(d) = Dataset::open(dir) else {
-        return;
-    };
-    for i in 0..d.episodes().len() {
-        let Ok(episode) = d.read_episode(i) else {
-            continue;
-        };
-        let _ = velocity_labels(&episode, d.info().fps);
-        for frame in &episode.frames {
-            for value in frame.values.values() {
-                if let FeatureValue::Image(image) = value {
-                    let _ = image.decode_png();
-                }
-            }
-        }
+    if let Ok(d) = Dataset::open(dir) {
+        let _ = d.verify();
     }
+}
+
+#[test]
+fn the_fixture_verifies_whole() {
+    let d = Dataset::open(fixture()).unwrap();
+    let summary = d.verify().unwrap();
+    assert_eq!(summary.episodes, d.episodes().len());
+    assert_eq!(summary.frames as u64, d.info().total_frames);
+    // A frame each of its image features, PNG-decoded.
+    let cameras = d
+        .info()
+        .features
+        .values()
+        .filter(|f| f.dtype == "image")
+        .count();
+    assert_eq!(summary.images, summary.frames * cameras);
 }
 
 proptest! {
