@@ -31,13 +31,13 @@ use super::scenario::ArmConfig;
 use super::world::groups;
 
 /// One joint of the chain and the link it carries, as the URDF gives them.
-struct LinkSpec {
+pub(crate) struct LinkSpec {
     /// Joint origin in the parent link frame, m.
     origin_xyz: [f64; 3],
     /// Joint origin rotation (URDF roll, pitch, yaw), rad.
     origin_rpy: [f64; 3],
     /// The joint axis is `axis_sign * z` of the joint frame.
-    axis_sign: f64,
+    pub(crate) axis_sign: f64,
     /// Link mass, kg.
     mass_kg: f64,
     /// Centre of mass in the link frame, m.
@@ -49,7 +49,7 @@ struct LinkSpec {
 /// The chain of `piper_description.urdf` (see the module docs); 1.5708 is the URDF's
 /// literal, kept as written.
 #[allow(clippy::approx_constant)]
-const PIPER_CHAIN: [LinkSpec; PIPER_ARM_JOINTS] = [
+pub(crate) const PIPER_CHAIN: [LinkSpec; PIPER_ARM_JOINTS] = [
     LinkSpec {
         origin_xyz: [0.0, 0.0, 0.123],
         origin_rpy: [0.0, 0.0, -1.5708],

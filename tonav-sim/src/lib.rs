@@ -59,6 +59,8 @@ mod convert;
 mod demo;
 mod devices;
 mod error;
+pub mod expert;
+mod ik;
 mod objects;
 mod pacer;
 pub mod perturb;
@@ -73,6 +75,7 @@ pub use camera::Instance;
 pub use demo::{CONTROL_RATE_HZ, replay_demonstration};
 pub use devices::{SimArm, SimBase, SimCamera};
 pub use error::SimError;
+pub use ik::{IkConfig, IkError, piper_inverse_kinematics};
 pub use objects::TaskStatus;
 pub use pacer::SimPacer;
 pub use scenario::{
