@@ -183,6 +183,12 @@ fn teleop_cli() -> Command {
         .arg(Arg::new("record").long("record").value_name("DIR").help("Record DIR/<task>/ LeRobot v3.0 datasets"))
         .arg(Arg::new("episodes").long("episodes").value_parser(clap::value_parser!(usize)).default_value("10"))
         .arg(Arg::new("position-only").long("position-only").action(ArgAction::SetTrue))
+        .arg(
+            Arg::new("randomize")
+                .long("randomize")
+                .action(ArgAction::SetTrue)
+                .help("Randomised scripted-expert demonstrations (object pose and parameters, base pose from the approach-end distribution; IK from the actual base pose) instead of the Fig. 2 comparison and the fixed replay; with --record, each episode's draw goes to DIR/<task>/meta/tonav_episodes.jsonl"),
+        )
 }
 
 fn teleop_cmd(m: &ArgMatches, interrupt: &Arc<AtomicBool>) -> Result<bool, MissionError> {
@@ -197,7 +203,12 @@ fn teleop_cmd(m: &ArgMatches, interrupt: &Arc<AtomicBool>) -> Result<bool, Missi
         position_only: m.get_flag("position-only"),
         episodes: m.get_one::<usize>("episodes").copied().unwrap_or(10),
     };
-    match tonav::teleop::sim::run_command_with(&cmd, &mut |line| println!("{line}"), interrupt) {
+    let run = if m.get_flag("randomize") {
+        tonav::teleop::sim::run_randomized_command_with
+    } else {
+        tonav::teleop::sim::run_command_with
+    };
+    match run(&cmd, &mut |line| println!("{line}"), interrupt) {
         Ok(()) => Ok(true),
         Err(e) => {
             eprintln!("error: {e}");

@@ -72,6 +72,11 @@ pub enum TeleopError {
     /// A simulator error outside the arm traits (building or stepping a world).
     #[error("simulator: {0}")]
     Sim(String),
+    /// The scripted expert found no trajectory (a waypoint out of reach from the base
+    /// pose).
+    #[cfg(feature = "sim")]
+    #[error("expert: {0}")]
+    Expert(#[from] tonav_sim::expert::ExpertError),
     /// The session was interrupted (Ctrl-C); a recording's partial episode is discarded,
     /// the episodes finished before it stay in the dataset.
     #[error("interrupted")]

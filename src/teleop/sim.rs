@@ -18,7 +18,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use tonav_core::{JointVector, TimeDelta, Timestamp};
 use tonav_dataset::{DatasetSpec, DatasetWriter};
 use tonav_hw::{Arm, Gripper, GripperCommand, Tick};
-use tonav_sim::{JointTrajectory, Scenario, Sim, SimArm, SimCamera};
+use tonav_sim::expert::{EpisodeParams, ExpertPlanner, RandomizationRanges, randomize};
+use tonav_sim::{JointTrajectory, PlanarPose, Scenario, Sim, SimArm, SimCamera};
 
 use super::{Recording, TeleopConfig, TeleopError, TeleopStats, World, run_session};
 
@@ -41,6 +42,15 @@ pub struct OperatorConfig {
     /// does the task (default). `false` leaves it at the start pose, away from every
     /// object: contact-free tracking, for lag measurements that contact does not bend.
     pub follower_at_ready_pose: bool,
+    /// Where the follower's base stands when `follower_at_ready_pose` is set: `None`
+    /// (default) the scenario's manipulation-ready pose, else this pose (a randomised
+    /// episode's approach end).
+    pub follower_base: Option<PlanarPose>,
+    /// `None` (default): the master replays the scenario's joint waypoints. `Some`: the
+    /// scripted expert plans the master's trajectory by inverse kinematics from the
+    /// follower's actual base pose and the object's actual pose and joint state
+    /// ([`ExpertPlanner::trajectory`]).
+    pub expert: Option<ExpertPlanner>,
 }
 
 impl Default for OperatorConfig {
@@ -51,6 +61,8 @@ impl Default for OperatorConfig {
             kd: 1.5,
             settle_s: 0.5,
             follower_at_ready_pose: true,
+            follower_base: None,
+            expert: None,
         }
     }
 }
@@ -163,12 +175,16 @@ pub fn run_sim_episode_with(
     let master = Sim::with_seed(scenario, seed).map_err(sim_err)?;
     let follower = Sim::with_seed(scenario, seed.wrapping_add(1)).map_err(sim_err)?;
     if operator.follower_at_ready_pose {
-        follower
-            .teleport_base(&scenario.manipulation.ready_pose)
-            .map_err(sim_err)?;
+        let pose = operator
+            .follower_base
+            .unwrap_or(scenario.manipulation.ready_pose);
+        follower.teleport_base(&pose).map_err(sim_err)?;
     }
-    let trajectory = JointTrajectory::from_manipulation(&scenario.manipulation)
-        .ok_or_else(|| TeleopError::Sim("the scenario has no demonstration".into()))?;
+    let trajectory = match &operator.expert {
+        Some(planner) => planner.trajectory(&follower)?,
+        None => JointTrajectory::from_manipulation(&scenario.manipulation)
+            .ok_or_else(|| TeleopError::Sim("the scenario has no demonstration".into()))?,
+    };
     let mut master_arm = master.arm();
     let mut follower_arm = follower.arm();
     master_arm.enable().map_err(sim_err)?;
@@ -222,6 +238,89 @@ pub fn run_sim_episode_with(
     })
 }
 
+/// One randomised expert demonstration: draws episode `seed`'s variation of `nominal`
+/// within `ranges` ([`randomize`]: object pose and parameters, the follower's base pose
+/// around the moved manipulation-ready pose), puts the follower's base there, lets the
+/// scripted expert ([`ExpertPlanner`], made from `nominal`) plan the master's trajectory
+/// from that actual base pose, and teleoperates (and, with a `writer`, records) it as
+/// [`run_sim_episode_with`] does. Returns the episode and what was drawn.
+///
+/// # Errors
+/// As [`run_sim_episode_with`]; [`TeleopError::Sim`] for ranges that do not give a
+/// valid scenario; [`TeleopError::Expert`] when a waypoint is out of reach.
+pub fn run_randomized_episode(
+    nominal: &Scenario,
+    planner: &ExpertPlanner,
+    seed: u64,
+    ranges: &RandomizationRanges,
+    config: &TeleopConfig,
+    writer: Option<DatasetWriter>,
+    interrupt: &Arc<AtomicBool>,
+) -> Result<(SimEpisode, EpisodeParams), TeleopError> {
+    let (scenario, params) = randomize(nominal, seed, ranges).map_err(sim_err)?;
+    let operator = OperatorConfig {
+        follower_base: Some(params.base_pose),
+        expert: Some(planner.clone()),
+        ..OperatorConfig::default()
+    };
+    let ep = run_sim_episode_with(&scenario, seed, config, &operator, writer, interrupt)?;
+    Ok((ep, params))
+}
+
+/// The file, under a dataset's root, that lists each randomised episode's draw: one JSON
+/// object per line, `episode_index`, `seed`, `mode`, `success`, `frames` and the
+/// [`EpisodeParams`] fields (SI units; poses as `{x_m, y_m, yaw_rad}`).
+pub const EPISODE_PARAMS_FILE: &str = "meta/tonav_episodes.jsonl";
+
+/// The [`EPISODE_PARAMS_FILE`] line of one episode.
+#[must_use]
+pub fn episode_params_json(
+    episode_index: usize,
+    mode: &str,
+    success: bool,
+    frames: u64,
+    p: &EpisodeParams,
+) -> String {
+    let pose = |q: &PlanarPose| {
+        format!(
+            "{{\"x_m\":{},\"y_m\":{},\"yaw_rad\":{}}}",
+            q.x_m, q.y_m, q.yaw_rad
+        )
+    };
+    format!(
+        "{{\"episode_index\":{episode_index},\"seed\":{},\"mode\":\"{mode}\",\"success\":{success},\
+         \"frames\":{frames},\"stand_off_m\":{},\"lateral_m\":{},\"yaw_rad\":{},\
+         \"object_x_m\":{},\"object_y_m\":{},\"object_yaw_rad\":{},\
+         \"drawer_opening_m\":{},\"drawer_height_m\":{},\"button_height_m\":{},\
+         \"lid_angle_rad\":{},\"object_pose\":{},\"base_pose\":{}}}",
+        p.seed,
+        p.stand_off_m,
+        p.lateral_m,
+        p.yaw_rad,
+        p.object_x_m,
+        p.object_y_m,
+        p.object_yaw_rad,
+        p.drawer_opening_m,
+        p.drawer_height_m,
+        p.button_height_m,
+        p.lid_angle_rad,
+        pose(&p.object_pose),
+        pose(&p.base_pose),
+    )
+}
+
+fn append_line(path: &Path, line: &str) -> Result<(), TeleopError> {
+    use std::io::Write as _;
+    let io = |e: std::io::Error| TeleopError::Sim(format!("{}: {e}", path.display()));
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(io)?;
+    writeln!(f, "{line}").map_err(io)?;
+    f.sync_all().map_err(io)
+}
+
 /// The `tonav teleop` command in the simulator.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TeleopCommand {
@@ -231,7 +330,8 @@ pub struct TeleopCommand {
     pub record: Option<PathBuf>,
     /// Teleoperate position-only (kd = 0) instead of coupled.
     pub position_only: bool,
-    /// Episodes to record per task (with `record`).
+    /// Episodes to record per task (with `record`; [`run_randomized_command_with`]
+    /// runs them without it too).
     pub episodes: usize,
 }
 
@@ -260,30 +360,8 @@ pub fn run_command_with(
     out: &mut dyn FnMut(&str),
     interrupt: &Arc<AtomicBool>,
 ) -> Result<(), TeleopError> {
-    let config = if cmd.position_only {
-        TeleopConfig::position_only()
-    } else {
-        TeleopConfig::coupled()
-    };
-    // Every scenario read and every recording opened before any work, so that a bad file
-    // or an unwritable or mixed-mode dataset is refused up front, not after the others.
-    let mut tasks = Vec::with_capacity(cmd.tasks.len());
-    for (name, file) in &cmd.tasks {
-        let scenario = Scenario::from_file(file).map_err(sim_err)?;
-        let writer = match &cmd.record {
-            Some(dir) => {
-                let (w, h) = Sim::new(&scenario)
-                    .and_then(|s| s.camera())
-                    .map(|c| tonav_hw::RgbdCamera::intrinsics(&c).size())
-                    .map_err(sim_err)?;
-                let spec = DatasetSpec::piper_arm(config.record_rate_hz, Some((w, h)));
-                let root = dir.join(name);
-                Some((open_recording(&root, spec, cmd.position_only, out)?, root))
-            }
-            None => None,
-        };
-        tasks.push((name, scenario, writer));
-    }
+    let config = mode_config(cmd);
+    let tasks = prepare(cmd, &config, out)?;
     for (name, scenario, recording) in tasks {
         for speed in [1.0, 2.0] {
             let operator = OperatorConfig {
@@ -337,6 +415,153 @@ pub fn run_command_with(
                 dir_size(&root)
             ));
         }
+    }
+    Ok(())
+}
+
+fn mode_config(cmd: &TeleopCommand) -> TeleopConfig {
+    if cmd.position_only {
+        TeleopConfig::position_only()
+    } else {
+        TeleopConfig::coupled()
+    }
+}
+
+type Prepared<'a> = Vec<(&'a String, Scenario, Option<(DatasetWriter, PathBuf)>)>;
+
+/// Every scenario read and every recording opened before any work, so that a bad file
+/// or an unwritable or mixed-mode dataset is refused up front, not after the others.
+fn prepare<'a>(
+    cmd: &'a TeleopCommand,
+    config: &TeleopConfig,
+    out: &mut dyn FnMut(&str),
+) -> Result<Prepared<'a>, TeleopError> {
+    let mut tasks = Vec::with_capacity(cmd.tasks.len());
+    for (name, file) in &cmd.tasks {
+        let scenario = Scenario::from_file(file).map_err(sim_err)?;
+        let writer = match &cmd.record {
+            Some(dir) => {
+                let (w, h) = Sim::new(&scenario)
+                    .and_then(|s| s.camera())
+                    .map(|c| tonav_hw::RgbdCamera::intrinsics(&c).size())
+                    .map_err(sim_err)?;
+                let spec = DatasetSpec::piper_arm(config.record_rate_hz, Some((w, h)));
+                let root = dir.join(name);
+                Some((open_recording(&root, spec, cmd.position_only, out)?, root))
+            }
+            None => None,
+        };
+        tasks.push((name, scenario, writer));
+    }
+    Ok(tasks)
+}
+
+/// `tonav teleop --randomize`: per task of `cmd`, `cmd.episodes` randomised expert
+/// demonstrations ([`run_randomized_episode`], ranges [`RandomizationRanges::for_task`])
+/// in `cmd`'s mode, without the Fig. 2 comparison. With `cmd.record` each is recorded
+/// into `DIR/<task>/` (opened up front as [`run_command_with`] does), its draw appended
+/// to [`EPISODE_PARAMS_FILE`]; the episode seeds continue from the episodes the dataset
+/// already holds (0, 1, ... without `record`), so appending never repeats a draw. Prints
+/// each episode's draw, success and wall time, and the expert's success rate. Stops
+/// within a control cycle once `interrupt` is set, as [`run_command_with`] does.
+///
+/// # Errors
+/// As [`run_command_with`]; [`TeleopError::Expert`] when a waypoint is out of reach.
+pub fn run_randomized_command_with(
+    cmd: &TeleopCommand,
+    out: &mut dyn FnMut(&str),
+    interrupt: &Arc<AtomicBool>,
+) -> Result<(), TeleopError> {
+    let config = mode_config(cmd);
+    let tasks = prepare(cmd, &config, out)?;
+    for (name, scenario, recording) in tasks {
+        run_randomized(cmd, name, &scenario, &config, recording, out, interrupt)?;
+    }
+    Ok(())
+}
+
+/// The [`run_randomized_command_with`] work of one task.
+fn run_randomized(
+    cmd: &TeleopCommand,
+    name: &str,
+    scenario: &Scenario,
+    config: &TeleopConfig,
+    recording: Option<(DatasetWriter, PathBuf)>,
+    out: &mut dyn FnMut(&str),
+    interrupt: &Arc<AtomicBool>,
+) -> Result<(), TeleopError> {
+    let planner = ExpertPlanner::new(scenario)?;
+    let ranges = RandomizationRanges::for_task(scenario);
+    let mode = if cmd.position_only {
+        POSITION_ONLY
+    } else {
+        COUPLED
+    };
+    let (mut writer, root) = match recording {
+        Some((w, root)) => (Some(w), Some(root)),
+        None => (None, None),
+    };
+    let first_seed = writer.as_ref().map_or(0, DatasetWriter::episode_count) as u64;
+    let mut successes = 0usize;
+    let mut wall_s = 0.0;
+    for e in 0..cmd.episodes {
+        let seed = first_seed + e as u64;
+        let started = std::time::Instant::now();
+        let (ep, p) = run_randomized_episode(
+            scenario,
+            &planner,
+            seed,
+            &ranges,
+            config,
+            writer.take(),
+            interrupt,
+        )?;
+        let took = started.elapsed().as_secs_f64();
+        wall_s += took;
+        successes += usize::from(ep.success);
+        let frames = match (ep.recorded, &root) {
+            (Some((w, frames)), Some(root)) => {
+                let index = w.episode_count().saturating_sub(1);
+                append_line(
+                    &root.join(EPISODE_PARAMS_FILE),
+                    &episode_params_json(index, mode, ep.success, frames, &p),
+                )?;
+                writer = Some(w);
+                frames
+            }
+            (None, Some(_)) => return Err(TeleopError::Sim("recording lost".into())),
+            _ => 0,
+        };
+        out(&format!(
+            "{name}: randomised episode seed {seed} ({mode}): success {}, {frames} frames, \
+             base offset {:+.1} mm stand-off {:+.1} mm lateral {:+.2} deg, object \
+             {:+.1}/{:+.1} mm {:+.2} deg, {took:.1} s",
+            ep.success,
+            p.stand_off_m * 1e3,
+            p.lateral_m * 1e3,
+            p.yaw_rad.to_degrees(),
+            p.object_x_m * 1e3,
+            p.object_y_m * 1e3,
+            p.object_yaw_rad.to_degrees(),
+        ));
+    }
+    out(&format!(
+        "{name}: expert ({mode}) succeeded in {successes}/{} randomised episodes, {:.1} s per episode",
+        cmd.episodes,
+        if cmd.episodes > 0 {
+            wall_s / cmd.episodes as f64
+        } else {
+            0.0
+        }
+    ));
+    if let (Some(w), Some(root)) = (writer, root) {
+        out(&format!(
+            "{name}: dataset {} holds {} episodes, {} frames, {} bytes",
+            root.display(),
+            w.info().total_episodes,
+            w.info().total_frames,
+            dir_size(&root)
+        ));
     }
     Ok(())
 }

@@ -45,7 +45,9 @@ use super::{SimError, TaskStatus};
 #[non_exhaustive]
 pub enum ExpertError {
     /// The scenario's demonstration is too short for the task's contact index.
-    #[error("the scenario's demonstration has {found} waypoints; the {task:?} expert needs at least {needed}")]
+    #[error(
+        "the scenario's demonstration has {found} waypoints; the {task:?} expert needs at least {needed}"
+    )]
     TooFewWaypoints {
         /// The task.
         task: TaskKind,
@@ -102,7 +104,8 @@ pub fn task_frames(scenario: &Scenario, status: &TaskStatus) -> TaskFrames {
         }
         TaskKind::Lamp => {
             let l = &scenario.task.lamp;
-            let joint = world_from_obj * Translation3::new(l.button_half_m[0], 0.0, l.button_height_m);
+            let joint =
+                world_from_obj * Translation3::new(l.button_half_m[0], 0.0, l.button_height_m);
             TaskFrames { joint, part: joint }
         }
         TaskKind::ToiletLid => {
@@ -134,6 +137,15 @@ pub fn contact_index(task: TaskKind) -> usize {
         TaskKind::ToiletLid => 5,
     }
 }
+
+/// The largest TCP position miss of a waypoint the expert accepts when a joint limit
+/// keeps the exact pose out of reach, m.
+pub const ACCEPTED_MISS_M: f64 = 0.025;
+/// The largest orientation miss accepted with it, rad.
+pub const ACCEPTED_MISS_RAD: f64 = 0.25;
+/// How many times [`ACCEPTED_MISS_M`] and [`ACCEPTED_MISS_RAD`] a via point of the reach
+/// (a waypoint before the one just ahead of contact) may miss by.
+pub const VIA_MISS_FACTOR: f64 = 2.5;
 
 /// The world pose of the arm's base frame for the base at `world_from_base`.
 fn arm_base(scenario: &Scenario, world_from_base: &Pose3) -> Pose3 {
@@ -210,7 +222,11 @@ impl ExpertPlanner {
             }));
         }
         let truth = sim.ground_truth()?;
-        self.trajectory_from(&scenario, &truth.world_from_base, &settled(&scenario, &truth.task))
+        self.trajectory_from(
+            &scenario,
+            &truth.world_from_base,
+            &settled(&scenario, &truth.task),
+        )
     }
 
     /// As [`ExpertPlanner::trajectory`], from a scenario, a base pose and a joint
@@ -239,12 +255,35 @@ impl ExpertPlanner {
                 };
                 let target = base_inv * frame * tcp;
                 let seed = JointVector::from(w.q_rad);
-                piper_inverse_kinematics(&target, &seed, &self.ik)
-                    .or_else(|e| match previous {
-                        Some(p) => piper_inverse_kinematics(&target, &p, &self.ik),
-                        None => Err(e),
-                    })
-                    .map_err(|source| ExpertError::Unreachable { index: i, source })?
+                let solved =
+                    piper_inverse_kinematics(&target, &seed, &self.ik).or_else(
+                        |e| match previous {
+                            Some(p) => piper_inverse_kinematics(&target, &p, &self.ik),
+                            None => Err(e),
+                        },
+                    );
+                match solved {
+                    Ok(q) => q,
+                    // A joint limit keeps the exact pose out of reach: the nearest pose
+                    // within the limits, if it misses by little (the pushes go 5-6 cm
+                    // past the surfaces, so a short miss still makes contact).
+                    Err(IkError::Unreachable {
+                        position_error_m,
+                        orientation_error_rad,
+                        best_q_rad,
+                    }) if {
+                        // Via points of the reach (before the stand-off just ahead of
+                        // contact) only shape the path: a larger miss is fine there.
+                        let via = i + 1 < contact_index(self.task);
+                        let k = if via { VIA_MISS_FACTOR } else { 1.0 };
+                        position_error_m <= k * ACCEPTED_MISS_M
+                            && orientation_error_rad <= k * ACCEPTED_MISS_RAD
+                    } =>
+                    {
+                        JointVector::from(best_q_rad)
+                    }
+                    Err(source) => return Err(ExpertError::Unreachable { index: i, source }),
+                }
             };
             previous = Some(q);
             out.push(Waypoint {
@@ -585,7 +624,8 @@ pub fn randomize(
             let open_past_vertical = l.initial_angle_rad > core::f64::consts::FRAC_PI_2;
             l.max_angle_rad = lid_angle_rad;
             if open_past_vertical {
-                l.initial_angle_rad = lid_angle_rad.min(l.initial_angle_rad.max(lid_angle_rad - 0.05));
+                l.initial_angle_rad =
+                    lid_angle_rad.min(l.initial_angle_rad.max(lid_angle_rad - 0.05));
             }
         }
     }
@@ -626,7 +666,11 @@ mod tests {
             let s = scenario(name);
             let planner = ExpertPlanner::new(&s).unwrap_or_else(|e| panic!("{name}: {e}"));
             let traj = planner
-                .trajectory_from(&s, &s.manipulation.ready_pose.to_pose3(), &initial_status(&s))
+                .trajectory_from(
+                    &s,
+                    &s.manipulation.ready_pose.to_pose3(),
+                    &initial_status(&s),
+                )
                 .unwrap_or_else(|e| panic!("{name}: {e}"));
             for w in &s.manipulation.waypoints {
                 let want = piper_forward_kinematics(&JointVector::from(w.q_rad))[6];
@@ -659,8 +703,8 @@ mod tests {
     fn no_randomization_returns_the_scenario() {
         for name in ["drawer", "lamp", "toilet_lid"] {
             let s = scenario(name);
-            let (r, p) = randomize(&s, 3, &RandomizationRanges::none(&s))
-                .unwrap_or_else(|e| panic!("{e}"));
+            let (r, p) =
+                randomize(&s, 3, &RandomizationRanges::none(&s)).unwrap_or_else(|e| panic!("{e}"));
             assert!((p.base_pose.x_m - s.manipulation.ready_pose.x_m).abs() < 1e-12);
             assert!((p.base_pose.y_m - s.manipulation.ready_pose.y_m).abs() < 1e-12);
             assert!((r.task.pose.x_m - s.task.pose.x_m).abs() < 1e-12);

@@ -81,6 +81,8 @@ pub enum IkError {
         position_error_m: f64,
         /// Orientation error of the best solution, rad.
         orientation_error_rad: f64,
+        /// The best solution (inside the joint limits), rad.
+        best_q_rad: [f64; PIPER_ARM_JOINTS],
     },
 }
 
@@ -166,13 +168,18 @@ pub fn piper_inverse_kinematics(
         JointVector::from([0.5, 1.5, -1.5, 0.5, 0.5, 0.0]),
         JointVector::from([-0.5, 1.5, -1.5, -0.5, 0.5, 0.0]),
     ];
-    let mut best = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    let mut best = (
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::INFINITY,
+        clamp(initial, &limits),
+    );
     for start in &starts {
         match solve_from(target, &clamp(start, &limits), &limits, config) {
             Ok(q) => return Ok(q),
-            Err((cost, p, o)) => {
-                if cost < best.0 {
-                    best = (cost, p, o);
+            Err(b) => {
+                if b.0 < best.0 {
+                    best = b;
                 }
             }
         }
@@ -180,21 +187,25 @@ pub fn piper_inverse_kinematics(
     Err(IkError::Unreachable {
         position_error_m: best.1,
         orientation_error_rad: best.2,
+        best_q_rad: core::array::from_fn(|i| best.3[i]),
     })
 }
 
-/// One damped-least-squares run; `Err((weighted cost, position error, orientation
-/// error))` of the best iterate when it does not converge.
+/// The best iterate of a run that did not converge: weighted cost, position error,
+/// orientation error, joint positions.
+type Best = (f64, f64, f64, JointVector<PIPER_ARM_JOINTS>);
+
+/// One damped-least-squares run; `Err` with the best iterate when it does not converge.
 fn solve_from(
     target: &Pose3,
     start: &JointVector<PIPER_ARM_JOINTS>,
     limits: &JointLimits<PIPER_ARM_JOINTS>,
     config: &IkConfig,
-) -> Result<JointVector<PIPER_ARM_JOINTS>, (f64, f64, f64)> {
+) -> Result<JointVector<PIPER_ARM_JOINTS>, Best> {
     let w = config.orientation_weight_m_per_rad;
     let lambda2 = config.damping_m * config.damping_m;
     let mut q = *start;
-    let mut best = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    let mut best = (f64::INFINITY, f64::INFINITY, f64::INFINITY, q);
     for _ in 0..=config.max_iterations {
         let (e_p, e_r, frames) = residual(target, &q);
         let (p_err, o_err) = (e_p.norm(), e_r.norm());
@@ -206,7 +217,7 @@ fn solve_from(
         }
         let cost = p_err.hypot(w * o_err);
         if cost < best.0 {
-            best = (cost, p_err, o_err);
+            best = (cost, p_err, o_err, q);
         }
         let mut j = jacobian(&frames);
         for r in 3..6 {
@@ -242,8 +253,9 @@ mod tests {
 
     fn within_limits(q: &JointVector<PIPER_ARM_JOINTS>) -> bool {
         let l = JointLimits::piper();
-        (0..PIPER_ARM_JOINTS)
-            .all(|i| q[i] >= l.position_min_rad()[i] - 1e-12 && q[i] <= l.position_max_rad()[i] + 1e-12)
+        (0..PIPER_ARM_JOINTS).all(|i| {
+            q[i] >= l.position_min_rad()[i] - 1e-12 && q[i] <= l.position_max_rad()[i] + 1e-12
+        })
     }
 
     fn arb_q() -> impl Strategy<Value = [f64; PIPER_ARM_JOINTS]> {
@@ -358,7 +370,8 @@ mod tests {
                     let (e_p, _, _) = residual(&target, &q);
                     prop_assert!(e_p.norm() <= cfg.position_tolerance_m);
                 }
-                Err(IkError::Unreachable { position_error_m, orientation_error_rad }) => {
+                Err(IkError::Unreachable { position_error_m, orientation_error_rad, best_q_rad }) => {
+                    prop_assert!(within_limits(&JointVector::from(best_q_rad)));
                     prop_assert!(position_error_m.is_finite() && orientation_error_rad.is_finite());
                     prop_assert!(
                         position_error_m > cfg.position_tolerance_m
