@@ -19,7 +19,11 @@
 //! *actual* pose, the object's pose and joint state) and solves each waypoint by inverse
 //! kinematics ([`piper_inverse_kinematics`], seeded with the scenario's joint waypoint
 //! and then the previous solution) in the arm base frame of that base pose, giving a
-//! [`JointTrajectory`] with the scenario's timing. The first waypoint (the folded arm the
+//! [`JointTrajectory`] with the scenario's timing. A waypoint whose exact pose a joint
+//! limit keeps out of reach (several of the scenarios' waypoints sit at joint 3's limit)
+//! takes the nearest pose within the limits if that misses by at most
+//! [`ACCEPTED_MISS_M`] / [`ACCEPTED_MISS_RAD`] ([`VIA_MISS_FACTOR`] times that for via
+//! points of the reach); otherwise the episode has no trajectory. The first waypoint (the folded arm the
 //! episode starts in) is kept in joint space.
 //!
 //! # Randomisation
@@ -229,6 +233,15 @@ impl ExpertPlanner {
         )
     }
 
+    /// Whether waypoint `index` may miss its pose by this much. Via points of the reach
+    /// (before the stand-off just ahead of contact) only shape the path, so they may
+    /// miss by more.
+    fn miss_accepted(&self, index: usize, position_m: f64, orientation_rad: f64) -> bool {
+        let via = index + 1 < contact_index(self.task);
+        let k = if via { VIA_MISS_FACTOR } else { 1.0 };
+        position_m <= k * ACCEPTED_MISS_M && orientation_rad <= k * ACCEPTED_MISS_RAD
+    }
+
     /// As [`ExpertPlanner::trajectory`], from a scenario, a base pose and a joint
     /// state given directly.
     ///
@@ -271,15 +284,7 @@ impl ExpertPlanner {
                         position_error_m,
                         orientation_error_rad,
                         best_q_rad,
-                    }) if {
-                        // Via points of the reach (before the stand-off just ahead of
-                        // contact) only shape the path: a larger miss is fine there.
-                        let via = i + 1 < contact_index(self.task);
-                        let k = if via { VIA_MISS_FACTOR } else { 1.0 };
-                        position_error_m <= k * ACCEPTED_MISS_M
-                            && orientation_error_rad <= k * ACCEPTED_MISS_RAD
-                    } =>
-                    {
+                    }) if self.miss_accepted(i, position_error_m, orientation_error_rad) => {
                         JointVector::from(best_q_rad)
                     }
                     Err(source) => return Err(ExpertError::Unreachable { index: i, source }),
