@@ -407,16 +407,21 @@ pub fn run_command_with(
                     ep.stats.mean_lag_s.unwrap_or(f64::NAN) * 1e3
                 ));
             }
-            out(&format!(
-                "{name}: dataset {} holds {} episodes, {} frames, {} bytes",
-                root.display(),
-                writer.info().total_episodes,
-                writer.info().total_frames,
-                dir_size(&root)
-            ));
+            out(&dataset_line(name, &root, &writer));
         }
     }
     Ok(())
+}
+
+/// The closing line of a task's recording: where its dataset is and what it holds.
+fn dataset_line(name: &str, root: &Path, writer: &DatasetWriter) -> String {
+    format!(
+        "{name}: dataset {} holds {} episodes, {} frames, {} bytes",
+        root.display(),
+        writer.info().total_episodes,
+        writer.info().total_frames,
+        dir_size(root)
+    )
 }
 
 fn mode_config(cmd: &TeleopCommand) -> TeleopConfig {
@@ -555,13 +560,7 @@ fn run_randomized(
         }
     ));
     if let (Some(w), Some(root)) = (writer, root) {
-        out(&format!(
-            "{name}: dataset {} holds {} episodes, {} frames, {} bytes",
-            root.display(),
-            w.info().total_episodes,
-            w.info().total_frames,
-            dir_size(&root)
-        ));
+        out(&dataset_line(name, &root, &w));
     }
     Ok(())
 }
