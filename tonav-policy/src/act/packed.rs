@@ -512,6 +512,9 @@ fn gemm(mut dst: MatMut<'_, f32>, lhs: MatRef<'_, f32>, rhs: &Packed<'_>, epi: E
 /// One tile's operands for one block of the inner dimension: `a` `[rows, kc]`
 /// row-major, `b` those `kc` rows of one panel, and the epilogue's parts for the
 /// tile's `cols <= nr` output columns.
+// Read only by the x86-64 tile kernels: elsewhere no packed matrix exists
+// (`Weights::new`), and `gemm` stops at its feature check.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 struct Tile<'a> {
     a: MatRef<'a, f32>,
     b: &'a [f32],
