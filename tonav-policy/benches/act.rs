@@ -1,9 +1,13 @@
 //! ACT forward on the paper-size model (one 3x240x320 camera, 14-dim state and action,
 //! chunk 30, dim 512, FFN 3200, 4 + 1 layers): ms per forward, FLOP count, GFLOP/s, for
 //! each matrix kernel (`LoadOptions::kernel` forced: the packed AVX-512 kernel, the
-//! packed AVX2 kernel, faer's matrix multiply for every product) on two threads and on
-//! one (`ActPolicy::set_threads`), and the ratios AVX2 / AVX-512 (issue 21 target: at
-//! most 1.3) and AVX2 / faer (target: below 1). A kernel the CPU lacks prints `n/a`.
+//! packed AVX2 kernel, the packed NEON kernel, faer's matrix multiply for every
+//! product) with f32 weights and, for the packed kernels, with bf16 weights
+//! (`LoadOptions::weights`), on two threads and on one (`ActPolicy::set_threads`), and
+//! the ratios AVX2 / AVX-512 (issue 21 target: at most 1.3), AVX2 / faer (target:
+//! below one) and bf16 / f32 on each packed kernel. A kernel the CPU lacks prints
+//! `n/a`. (Run it on the machine itself: under emulation, qemu for aarch64, the times
+//! mean nothing.)
 //!
 //! The weights are the deterministic fixture weights (rebuilt into a LeRobot checkpoint
 //! directory in the temp dir), the input the fixture's observation. The kernels are
@@ -18,7 +22,7 @@ mod act_common;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use tonav_policy::act::{ActPolicy, KernelChoice, LoadOptions, Observation};
+use tonav_policy::act::{ActPolicy, KernelChoice, LoadOptions, Observation, WeightPrecision};
 
 /// User + system CPU time of this process so far, s (Linux `/proc/self/stat`, in clock
 /// ticks of 1/100 s); `None` elsewhere. Less sensitive than wall time to other
@@ -58,6 +62,16 @@ const PER_ROUND: [usize; 2] = [2, 1];
 /// One kernel's timings on (2, 1) threads: (median ms, best ms, CPU ms per forward).
 type Timings = [(f64, f64, Option<f64>); 2];
 
+/// A kernel and the precision of its packed weights.
+type Config = (KernelChoice, WeightPrecision);
+
+fn precision_name(w: WeightPrecision) -> &'static str {
+    match w {
+        WeightPrecision::Bf16 => "bf16",
+        _ => "f32",
+    }
+}
+
 fn ratio(a: Option<f64>, b: Option<f64>) -> String {
     a.zip(b)
         .map_or_else(|| "n/a".into(), |(a, b)| format!("{:.2}x", a / b))
@@ -84,16 +98,26 @@ fn bench(c: &mut Criterion) {
             .trim()
             .to_owned()
     };
-    let mut policies: Vec<(KernelChoice, Option<ActPolicy>)> = act_common::KERNELS
+    // Every kernel with f32 weights, then every packed one with bf16 weights.
+    let configs = act_common::KERNELS
         .into_iter()
-        .map(|kernel| {
+        .map(|k| (k, WeightPrecision::F32))
+        .chain(
+            act_common::KERNELS
+                .into_iter()
+                .filter(|&k| k != KernelChoice::Faer)
+                .map(|k| (k, WeightPrecision::Bf16)),
+        );
+    let mut policies: Vec<(Config, Option<ActPolicy>)> = configs
+        .map(|(kernel, weights)| {
             let mut options = LoadOptions::default();
             options.kernel = kernel;
+            options.weights = weights;
             let policy = ActPolicy::load_with(&dir, &options).ok();
             if let Some(p) = &policy {
-                assert_eq!(p.kernel(), kernel);
+                assert_eq!((p.kernel(), p.weight_precision()), (kernel, weights));
             }
-            (kernel, policy)
+            ((kernel, weights), policy)
         })
         .collect();
     let flops = policies
@@ -145,11 +169,11 @@ fn bench(c: &mut Criterion) {
         ROUNDS * PER_ROUND[1],
     );
     println!(
-        "{:<8} | {:>9} {:>8} {:>9} {:>8} | {:>9} {:>8} {:>9} {:>8}",
+        "{:<11} | {:>9} {:>8} {:>9} {:>8} | {:>9} {:>8} {:>9} {:>8}",
         "kernel", "2t ms", "best", "CPU ms", "GFLOP/s", "1t ms", "best", "CPU ms", "GFLOP/s"
     );
-    for ((kernel, _), t) in policies.iter().zip(&timings) {
-        let name = format!("{kernel:?}");
+    for (((kernel, weights), _), t) in policies.iter().zip(&timings) {
+        let name = format!("{kernel:?} {}", precision_name(*weights));
         match t {
             Some(t) => {
                 let cols: Vec<String> = t
@@ -162,18 +186,19 @@ fn bench(c: &mut Criterion) {
                         )
                     })
                     .collect();
-                println!("{name:<8} | {} | {}", cols[0], cols[1]);
+                println!("{name:<11} | {} | {}", cols[0], cols[1]);
             }
-            None => println!("{name:<8} | n/a: not on this CPU"),
+            None => println!("{name:<11} | n/a: not on this CPU"),
         }
     }
-    let median = |kernel: KernelChoice, t: usize| {
+    let median_of = |config: Config, t: usize| {
         policies
             .iter()
             .zip(&timings)
-            .find(|((k, _), _)| *k == kernel)
+            .find(|((c, _), _)| *c == config)
             .and_then(|(_, tm)| tm.map(|tm| tm[t].0))
     };
+    let median = |kernel: KernelChoice, t: usize| median_of((kernel, WeightPrecision::F32), t);
     let (avx512, avx2, faer) = (KernelChoice::Avx512, KernelChoice::Avx2, KernelChoice::Faer);
     println!(
         "ratios of medians: AVX2 / AVX-512 {} (2 threads), {} (1 thread), target <= 1.3x; \
@@ -185,6 +210,15 @@ fn bench(c: &mut Criterion) {
         ratio(median(avx2, 1), median(faer, 1)),
         ratio(median(avx2, 1), median(avx2, 0)),
     );
+    for kernel in [avx512, avx2, KernelChoice::Neon] {
+        let bf16 = |t| median_of((kernel, WeightPrecision::Bf16), t);
+        println!(
+            "ratios of medians, bf16 / f32 weights, {kernel:?} kernel: {} (2 threads), {} \
+             (1 thread)",
+            ratio(bf16(0), median(kernel, 0)),
+            ratio(bf16(1), median(kernel, 1)),
+        );
+    }
     drop(policies);
     let mut policy = ActPolicy::load(&dir).unwrap();
     policy.set_threads(2).unwrap();

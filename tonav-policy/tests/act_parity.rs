@@ -11,7 +11,7 @@ use act_common::{
 };
 use tonav_policy::act::{
     ActConfig, ActError, ActPolicy, ChunkPrediction, KernelChoice, LoadOptions, NormMode,
-    Observation, VelocitySource,
+    Observation, VelocitySource, WeightPrecision,
 };
 
 /// The checkpoint in `dir` with the matrix kernel forced to `kernel`.
@@ -809,6 +809,7 @@ fn a_forced_kernel_the_cpu_lacks_is_refused_at_load() {
                 assert_eq!(*named, kernel);
                 let expected: &[&str] = match kernel {
                     KernelChoice::Avx512 => &["avx512f"],
+                    KernelChoice::Neon => &["neon"],
                     _ => &["avx2", "fma"],
                 };
                 assert!(expected.contains(feature), "{feature}");
@@ -824,5 +825,111 @@ fn a_forced_kernel_the_cpu_lacks_is_refused_at_load() {
         KernelChoice::Avx512.is_available(),
         std::arch::is_x86_feature_detected!("avx512f")
     );
+    #[cfg(target_arch = "x86_64")]
+    assert!(!KernelChoice::Neon.is_available());
+    #[cfg(target_arch = "aarch64")]
+    assert_eq!(policy.kernel(), KernelChoice::Neon);
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// The packed kernels this CPU runs (faer's packs nothing).
+fn packed_kernels() -> Vec<KernelChoice> {
+    available_kernels()
+        .into_iter()
+        .filter(|&k| k != KernelChoice::Faer)
+        .collect()
+}
+
+/// Largest |d| from LeRobot's chunk (normalised and raw) with bf16 weights, over every
+/// fixture with a LeRobot reference here. Measured with the AVX2 kernel (x86-64, the
+/// same on one thread and two): small fixture 4.4e-3 normalised / 3.5e-3 raw,
+/// paper-size 1.17e-2 / 8.2e-3, pre-norm GELU 1.06e-2 / 1.11e-2 (the test prints
+/// them); f32 weights stay within 1e-4.
+const BF16_TOLERANCE: f32 = 2e-2;
+
+/// bf16 weights (`LoadOptions::weights`), with each packed kernel this CPU has, on one
+/// thread and two: LeRobot's chunk within [`BF16_TOLERANCE`] on the small, paper-size
+/// and pre-norm GELU fixtures, and not the f32 weights' chunk (the weights really are
+/// rounded: the two differ by more than the f32 parity's 1e-4 bound allows between
+/// kernels).
+#[test]
+fn bf16_weights_match_lerobot_within_2e2() {
+    let header = "model.safetensors.header.json";
+    let mut worst = (0.0_f32, 0.0_f32);
+    for (fixture, tag) in [
+        (FIXTURE, "bf16-small"),
+        (FIXTURE_FULL, "bf16-full"),
+        (FIXTURE_PRENORM, "bf16-prenorm"),
+    ] {
+        let dir = checkpoint(fixture, tag, header, None, |_| {});
+        let r = reference(fixture);
+        let (state, images) = observation_images(&r);
+        let images: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();
+        let obs = Observation {
+            state: &state,
+            images: &images,
+        };
+        for kernel in packed_kernels() {
+            let mut f32_policy = load_kernel(&dir, kernel);
+            assert_eq!(f32_policy.weight_precision(), WeightPrecision::F32);
+            let f32_chunk = f32_policy
+                .predict(&obs)
+                .unwrap()
+                .positions_normalized
+                .to_vec();
+            drop(f32_policy);
+            let mut options = LoadOptions::default();
+            options.kernel = kernel;
+            options.weights = WeightPrecision::Bf16;
+            let mut policy = ActPolicy::load_with(&dir, &options).unwrap();
+            assert_eq!(policy.kernel(), kernel);
+            assert_eq!(policy.weight_precision(), WeightPrecision::Bf16);
+            for threads in [2, 1] {
+                policy.set_threads(threads).unwrap();
+                let out = policy.predict(&obs).unwrap();
+                let (err_norm, err) = chunk_errors(&out, &r);
+                let from_f32 = max_abs(out.positions_normalized, &f32_chunk);
+                eprintln!(
+                    "bf16 parity, {tag}, {kernel:?}, {threads} thread(s): max |d| \
+                     normalised chunk {err_norm:e}, raw chunk {err:e}; from the f32 \
+                     weights' chunk {from_f32:e}"
+                );
+                assert!(
+                    err_norm <= BF16_TOLERANCE,
+                    "{tag} {kernel:?} {threads}: {err_norm}"
+                );
+                assert!(err <= BF16_TOLERANCE, "{tag} {kernel:?} {threads}: {err}");
+                assert!(from_f32 > 1e-4, "{tag} {kernel:?}: bf16 chunk = f32 chunk");
+                worst = (worst.0.max(err_norm), worst.1.max(err));
+            }
+        }
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+    eprintln!(
+        "bf16 parity, worst over fixtures, kernels and threads: normalised {:e}, raw {:e}",
+        worst.0, worst.1
+    );
+}
+
+/// bf16 weights need a packed kernel: with faer's (forced, or `pack_weights = false`)
+/// the load is refused with a typed error naming both.
+#[test]
+fn bf16_weights_with_faer_are_refused_at_load() {
+    let dir = plain("bf16-faer");
+    let mut options = LoadOptions::default();
+    options.weights = WeightPrecision::Bf16;
+    for (kernel, pack) in [(KernelChoice::Faer, true), (KernelChoice::Auto, false)] {
+        options.kernel = kernel;
+        options.pack_weights = pack;
+        let e = ActPolicy::load_with(&dir, &options).unwrap_err();
+        assert_eq!(
+            e,
+            ActError::Precision {
+                kernel: KernelChoice::Faer,
+                precision: WeightPrecision::Bf16,
+            }
+        );
+        eprintln!("{e}");
+    }
     std::fs::remove_dir_all(dir).unwrap();
 }

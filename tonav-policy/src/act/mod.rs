@@ -30,11 +30,16 @@
 //! AVX-512F, or else AVX2 and FMA, the weights of every product they outweigh (the
 //! transformer, layers 3–4, the Winograd planes) are packed at load for a tile kernel
 //! for those instructions ([`KernelChoice`]) that streams them once with the bias,
-//! residual and ReLU fused in; the other products, and all of them on other CPUs, are
-//! faer's, single-threaded. The forward splits the large products (above 2^20
+//! residual and ReLU fused in; the other products are faer's, single-threaded. On
+//! aarch64 the NEON tile kernel runs every layer's product on packed weights, and the
+//! attention's products run on NEON loops of the engine's own; elsewhere every product
+//! is faer's. The packed weights are f32, or bf16 on request
+//! ([`LoadOptions::weights`], [`WeightPrecision`]), accumulated in f32. The forward splits the large products (above 2^20
 //! multiply-adds), the attention heads and the elementwise passes between the calling
 //! thread and one worker thread the policy starts at load ([`ActPolicy::set_threads`]).
-//! After load a forward allocates nothing, on one thread or two.
+//! After load a forward allocates nothing, on one thread or two, with every packed
+//! kernel, f32 or bf16, and with faer's products on x86-64 (on aarch64 faer's matrix
+//! multiply allocates: [`KernelChoice::Faer`] there is a reference path).
 
 mod checkpoint;
 mod image;
@@ -55,7 +60,7 @@ pub use checkpoint::{
 };
 use checkpoint::{TensorFile, processor_state_file};
 pub use image::ImageResize;
-use packed::Kernel;
+use packed::{Kernel, Pack};
 use tonav_core::{ActionVelocity, ActionVelocityChunk, JointVector, TimeDelta, Timestamp};
 
 /// What went wrong loading a checkpoint or running the policy.
@@ -173,8 +178,23 @@ pub enum ActError {
     Kernel {
         /// The kernel asked for.
         kernel: KernelChoice,
-        /// The first CPU feature it needs that is missing (`avx512f`, `avx2`, `fma`).
+        /// The first CPU feature it needs that is missing (`avx512f`, `avx2`, `fma`,
+        /// `neon`).
         feature: &'static str,
+    },
+    /// [`LoadOptions::weights`] asks for a precision the kernel the load resolved to
+    /// does not multiply by: bf16 weights need a packed kernel (AVX-512, AVX2, NEON),
+    /// and [`KernelChoice::Faer`] (forced, with `pack_weights = false`, or `Auto` on a
+    /// CPU with none of them) multiplies f32 row-major weights only.
+    #[error(
+        "{precision:?} weights need a packed matrix kernel (AVX-512, AVX2 or NEON); the \
+         load resolved to {kernel:?}, which multiplies f32 weights only"
+    )]
+    Precision {
+        /// The kernel the load resolved to.
+        kernel: KernelChoice,
+        /// The precision asked for.
+        precision: WeightPrecision,
     },
     /// The prediction does not fit the requested chunk type.
     #[error("chunk conversion: {message}")]
@@ -345,6 +365,7 @@ pub struct ActPolicy {
     config: ActConfig,
     net: net::Network,
     kernel: Kernel,
+    precision: WeightPrecision,
     state_norm: Affine,
     image_norm: Vec<Affine>,
     action_gain: Vec<f32>,
@@ -364,6 +385,7 @@ impl core::fmt::Debug for ActPolicy {
             .field("config", &self.config)
             .field("velocity_head", &self.net.has_velocity_head())
             .field("kernel", &self.kernel)
+            .field("precision", &self.precision)
             .finish_non_exhaustive()
     }
 }
@@ -372,19 +394,23 @@ impl core::fmt::Debug for ActPolicy {
 ///
 /// The packed kernels multiply by weights packed at load into panels of their width
 /// (AVX-512F: 32 columns, AVX2 + FMA: 16), wherever the weights outweigh the
-/// activations; faer's matrix multiply runs the other products, and every product with
-/// [`KernelChoice::Faer`]. All give the same results to rounding.
+/// activations, faer's matrix multiply the other products; the NEON kernel (aarch64,
+/// 16 columns) packs every layer's weights. [`KernelChoice::Faer`] runs every product
+/// on faer's matrix multiply. All give the same results to rounding.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 #[non_exhaustive]
 pub enum KernelChoice {
     /// The fastest this CPU runs: [`KernelChoice::Avx512`] where it has AVX-512F, else
-    /// [`KernelChoice::Avx2`] where it has AVX2 and FMA, else [`KernelChoice::Faer`].
+    /// [`KernelChoice::Avx2`] where it has AVX2 and FMA, else [`KernelChoice::Neon`] on
+    /// aarch64, else [`KernelChoice::Faer`].
     #[default]
     Auto,
     /// The AVX-512F kernel (x86-64).
     Avx512,
     /// The AVX2 + FMA kernel (x86-64).
     Avx2,
+    /// The NEON kernel (aarch64, where every CPU has NEON).
+    Neon,
     /// faer's matrix multiply for every product, on row-major weights (any CPU).
     Faer,
 }
@@ -403,6 +429,7 @@ impl KernelChoice {
             Self::Auto => return Ok(Kernel::best()),
             Self::Avx512 => Kernel::Avx512,
             Self::Avx2 => Kernel::Avx2,
+            Self::Neon => Kernel::Neon,
             Self::Faer => Kernel::Faer,
         };
         match kernel.missing_feature() {
@@ -418,9 +445,30 @@ impl KernelChoice {
         match kernel {
             Kernel::Avx512 => Self::Avx512,
             Kernel::Avx2 => Self::Avx2,
+            Kernel::Neon => Self::Neon,
             Kernel::Faer => Self::Faer,
         }
     }
+}
+
+/// How the packed weights are stored ([`LoadOptions::weights`]).
+///
+/// bf16 keeps an f32's sign, exponent and top 7 mantissa bits (each weight rounded to
+/// nearest, ties to even, at load): half the bytes the forward streams through the
+/// packed kernels, a relative rounding of up to 2^-8 per weight. The kernels widen each
+/// loaded weight to f32 and accumulate in f32; activations, biases and normalisations
+/// stay f32. The products that stay on faer's row-major weights (on x86-64 the early
+/// convolutions, whose weights are smaller than their activations) stay f32.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum WeightPrecision {
+    /// f32, as in the checkpoint (default): LeRobot's output within 1e-4.
+    #[default]
+    F32,
+    /// bf16, opt-in: needs a packed kernel ([`ActError::Precision`] otherwise). On the
+    /// test fixtures the normalised chunk differs from LeRobot's by up to 1.2e-2 (the
+    /// paper-size one; parity tests bound it by 2e-2).
+    Bf16,
 }
 
 /// How [`ActPolicy::load_with`] builds the policy.
@@ -440,6 +488,10 @@ pub struct LoadOptions {
     /// else faer), when [`LoadOptions::pack_weights`] is `true`. Forcing a kernel the
     /// CPU lacks is [`ActError::Kernel`] at load.
     pub kernel: KernelChoice,
+    /// How the packed weights are stored (default [`WeightPrecision::F32`]);
+    /// [`WeightPrecision::Bf16`] with a kernel that packs none (faer's) is
+    /// [`ActError::Precision`] at load.
+    pub weights: WeightPrecision,
     /// Largest checkpoint file read (`model.safetensors`, the normaliser files), bytes;
     /// a larger one is refused before it is read ([`ActError::TooLarge`]). Default
     /// 4 GiB (LeRobot's full-size ACT is about 210 MB).
@@ -452,6 +504,7 @@ impl Default for LoadOptions {
             step: TimeDelta::from_nanos(33_333_333),
             pack_weights: true,
             kernel: KernelChoice::Auto,
+            weights: WeightPrecision::F32,
             max_file_bytes: 4 << 30,
         }
     }
@@ -497,7 +550,8 @@ impl ActPolicy {
     ///
     /// # Errors
     /// As [`ActPolicy::load_with_step`]; [`ActError::Kernel`] if
-    /// [`LoadOptions::kernel`] forces a kernel this CPU lacks.
+    /// [`LoadOptions::kernel`] forces a kernel this CPU lacks; [`ActError::Precision`]
+    /// if [`LoadOptions::weights`] is bf16 and the kernel is faer's.
     pub fn load_with(dir: &Path, options: &LoadOptions) -> Result<Self, ActError> {
         let step = options.step;
         if !step.is_positive() {
@@ -510,6 +564,14 @@ impl ActPolicy {
         } else {
             Kernel::Faer
         };
+        let precision = options.weights;
+        if kernel == Kernel::Faer && precision != WeightPrecision::F32 {
+            return Err(ActError::Precision {
+                kernel: KernelChoice::Faer,
+                precision,
+            });
+        }
+        let pack = Pack { kernel, precision };
         let cfg_path = dir.join("config.json");
         let text = std::fs::read_to_string(&cfg_path).map_err(|e| ActError::Io {
             file: cfg_path,
@@ -527,7 +589,7 @@ impl ActPolicy {
         let limit = options.max_file_bytes;
         let mut tensors = TensorFile::read(&model_path, limit)?;
         let threads = std::thread::available_parallelism().map_or(1, usize::from);
-        let net = net::Network::load(&config, transformer, &mut tensors, threads.min(2), kernel)?;
+        let net = net::Network::load(&config, transformer, &mut tensors, threads.min(2), pack)?;
         if let Some(key) = tensors
             .tensors
             .keys()
@@ -578,6 +640,7 @@ impl ActPolicy {
             config,
             net,
             kernel,
+            precision,
             state_norm,
             image_norm,
             action_gain,
@@ -614,6 +677,12 @@ impl ActPolicy {
     #[must_use]
     pub fn kernel(&self) -> KernelChoice {
         KernelChoice::of(self.kernel)
+    }
+
+    /// How the packed weights are stored, as asked at load ([`LoadOptions::weights`]).
+    #[must_use]
+    pub fn weight_precision(&self) -> WeightPrecision {
+        self.precision
     }
 
     /// Whether the checkpoint has a velocity head.

@@ -2,8 +2,8 @@
 //! into the convolutions (Winograd for the 3x3 stride-1 ones, im2col GEMMs for the
 //! others), then the transformer (post-norm or pre-norm, ReLU or GELU feed-forward) on
 //! row-major tokens. Every matrix product
-//! runs on one thread, through the layer's [`Weights`] (packed for the AVX-512 or AVX2
-//! tile kernel, or row-major for faer); the forward splits the large ones (and the attention heads,
+//! runs on one thread, through the layer's [`Weights`] (packed for the AVX-512, AVX2 or
+//! NEON tile kernel, or row-major for faer); the forward splits the large ones (and the attention heads,
 //! LayerNorm rows, pooling) between the two threads of its [`Team`], and fuses bias,
 //! residual and ReLU into each thread's part.
 
@@ -13,7 +13,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 use super::ActError;
 use super::checkpoint::{ActConfig, Activation, TensorFile, Transformer};
 use super::lanes::{self, vectorised};
-use super::packed::{Epilogue, Kernel, Weights, WeightsRef};
+use super::packed::{Epilogue, Kernel, Pack, Weights, WeightsRef, attention_product};
 use super::team::Team;
 use super::winograd::{self, Winograd};
 
@@ -136,7 +136,7 @@ impl Conv {
         (conv, bn): (&str, &str),
         (cout, cin, k, stride, pad): (usize, usize, usize, usize, usize),
         in_hw: (usize, usize),
-        kernel: Kernel,
+        pack: Pack,
     ) -> Result<Self, ActError> {
         let w = t.take(&format!("{conv}.weight"), &[cout, cin, k, k])?;
         let gamma = t.take(&format!("{bn}.weight"), &[cout])?;
@@ -163,13 +163,13 @@ impl Conv {
         let lanes = |c: usize| c.is_multiple_of(winograd::LANES);
         let (h, w) = in_hw;
         let winograd = (k == 3 && stride == 1 && pad == 1 && lanes(cin) && lanes(cout))
-            .then(|| Winograd::new(&packed, (cin, cout), (h, w), kernel));
+            .then(|| Winograd::new(&packed, (cin, cout), (h, w), pack));
         let rows = ((h + 2 * pad - k) / stride + 1) * ((w + 2 * pad - k) / stride + 1);
         let kk = k * k * cin;
         let w = if winograd.is_some() {
-            Weights::new(Vec::new(), 0, 0, 0, Kernel::Faer)
+            Weights::new(Vec::new(), 0, 0, 0, Pack::FAER)
         } else {
-            Weights::new(packed, kk, cout, rows, kernel)
+            Weights::new(packed, kk, cout, rows, pack)
         };
         Ok(Self {
             cin,
@@ -315,10 +315,10 @@ struct Backbone {
 
 impl Backbone {
     /// The trunk for `(h, w)` images (the size decides each layer's weight form).
-    fn load(t: &mut TensorFile, (h, w): (usize, usize), kernel: Kernel) -> Result<Self, ActError> {
+    fn load(t: &mut TensorFile, (h, w): (usize, usize), pack: Pack) -> Result<Self, ActError> {
         let p = "model.backbone";
         let (bn1, conv1) = (format!("{p}.bn1"), format!("{p}.conv1"));
-        let stem = Conv::load(t, (&conv1, &bn1), (64, 3, 7, 2, 3), (h, w), kernel)?;
+        let stem = Conv::load(t, (&conv1, &bn1), (64, 3, 7, 2, 3), (h, w), pack)?;
         let mut hw = stem.out_size(h, w);
         hw = ((hw.0 + 2 - 3) / 2 + 1, (hw.1 + 2 - 3) / 2 + 1);
         let mut blocks = Vec::new();
@@ -328,13 +328,13 @@ impl Backbone {
                 let stride = if layer > 1 && i == 0 { 2 } else { 1 };
                 let b = format!("{p}.layer{layer}.{i}");
                 let (c1, n1) = (format!("{b}.conv1"), format!("{b}.bn1"));
-                let conv1 = Conv::load(t, (&c1, &n1), (cout, cin, 3, stride, 1), hw, kernel)?;
+                let conv1 = Conv::load(t, (&c1, &n1), (cout, cin, 3, stride, 1), hw, pack)?;
                 let mid = conv1.out_size(hw.0, hw.1);
                 let (c2, n2) = (format!("{b}.conv2"), format!("{b}.bn2"));
-                let conv2 = Conv::load(t, (&c2, &n2), (cout, cout, 3, 1, 1), mid, kernel)?;
+                let conv2 = Conv::load(t, (&c2, &n2), (cout, cout, 3, 1, 1), mid, pack)?;
                 let down = if stride == 2 {
                     let (cd, nd) = (format!("{b}.downsample.0"), format!("{b}.downsample.1"));
-                    Some(Conv::load(t, (&cd, &nd), (cout, cin, 1, 2, 0), hw, kernel)?)
+                    Some(Conv::load(t, (&cd, &nd), (cout, cin, 1, 2, 0), hw, pack)?)
                 } else {
                     None
                 };
@@ -372,7 +372,7 @@ impl Linear {
         name: &str,
         (n_out, n_in): (usize, usize),
         rows: usize,
-        kernel: Kernel,
+        pack: Pack,
     ) -> Result<Self, ActError> {
         let w = t.take(&format!("{name}.weight"), &[n_out, n_in])?;
         Ok(Self::new(
@@ -380,20 +380,14 @@ impl Linear {
             t.take(&format!("{name}.bias"), &[n_out])?,
             (n_out, n_in),
             rows,
-            kernel,
+            pack,
         ))
     }
 
     /// From a PyTorch weight `[n_out, n_in]` (row-major) and bias.
-    fn new(
-        w: &[f32],
-        b: Vec<f32>,
-        (n_out, n_in): (usize, usize),
-        rows: usize,
-        kernel: Kernel,
-    ) -> Self {
+    fn new(w: &[f32], b: Vec<f32>, (n_out, n_in): (usize, usize), rows: usize, pack: Pack) -> Self {
         Self {
-            w: Weights::new(transposed(w, n_out, n_in), n_in, n_out, rows, kernel),
+            w: Weights::new(transposed(w, n_out, n_in), n_in, n_out, rows, pack),
             b,
             n_in,
             n_out,
@@ -526,11 +520,11 @@ impl FeedForward {
         (d, ff): (usize, usize),
         rows: usize,
         activation: Activation,
-        kernel: Kernel,
+        pack: Pack,
     ) -> Result<Self, ActError> {
         Ok(Self {
-            lin1: Linear::load(t, &format!("{p}.linear1"), (ff, d), rows, kernel)?,
-            lin2: Linear::load(t, &format!("{p}.linear2"), (d, ff), rows, kernel)?,
+            lin1: Linear::load(t, &format!("{p}.linear1"), (ff, d), rows, pack)?,
+            lin2: Linear::load(t, &format!("{p}.linear2"), (d, ff), rows, pack)?,
             activation,
         })
     }
@@ -575,6 +569,8 @@ struct Attention {
     out: Linear,
     d: usize,
     heads: usize,
+    /// The kernel of the heads' products ([`attention_product`]).
+    kernel: Kernel,
 }
 
 /// `pos[rows, d] W[:, cols] + b[cols]`, or `b[cols]` on every row when `pos` is `None`,
@@ -608,6 +604,7 @@ fn folded(
 /// Scaled dot-product attention of the heads in `q`, `k`, `v` (`[sq | sk, heads * dh]`
 /// views), into `ctx` (`[sq, heads * dh]`), with a `[sq, sk]` score buffer.
 fn attend_heads(
+    kernel: Kernel,
     q: MatRef<'_, f32>,
     k: MatRef<'_, f32>,
     v: MatRef<'_, f32>,
@@ -619,14 +616,16 @@ fn attend_heads(
     let scores = &mut scores[..sq * sk];
     let scale = (dh as f32).sqrt().recip();
     for h in 0..q.ncols() / dh {
-        matmul(
+        attention_product(
+            kernel,
             MatMut::from_row_major_slice_mut(scores, sq, sk),
             q.subcols(h * dh, dh),
             k.subcols(h * dh, dh).transpose(),
             scale,
         );
         softmax_rows(scores, sk);
-        matmul(
+        attention_product(
+            kernel,
             ctx.rb_mut().subcols_mut(h * dh, dh),
             MatRef::from_row_major_slice(scores, sq, sk),
             v.subcols(h * dh, dh),
@@ -645,7 +644,7 @@ impl Attention {
         (d, heads): (usize, usize),
         (q_pos, sq): (&[f32], usize),
         kv: Option<(&[f32], usize)>,
-        kernel: Kernel,
+        pack: Pack,
     ) -> Result<Self, ActError> {
         let w = transposed(
             &t.take(&format!("{name}.in_proj_weight"), &[3 * d, d])?,
@@ -675,12 +674,13 @@ impl Attention {
         };
         let rows = kv.map_or(sq, |(_, sk)| sk);
         Ok(Self {
-            in_w: Weights::new(w, d, 3 * d, rows, kernel),
+            in_w: Weights::new(w, d, 3 * d, rows, pack),
             q_add,
             kv_add,
-            out: Linear::load(t, &format!("{name}.out_proj"), (d, d), sq, kernel)?,
+            out: Linear::load(t, &format!("{name}.out_proj"), (d, d), sq, pack)?,
             d,
             heads,
+            kernel: pack.kernel,
         })
     }
 
@@ -771,11 +771,11 @@ impl Attention {
             let (k0, k1) = k.split_at_col(c);
             let (v0, v1) = v.split_at_col(c);
             team.join(
-                || attend_heads(q0, k0, v0, dh, c0, scores),
-                || attend_heads(q1, k1, v1, dh, c1, scores_worker),
+                || attend_heads(self.kernel, q0, k0, v0, dh, c0, scores),
+                || attend_heads(self.kernel, q1, k1, v1, dh, c1, scores_worker),
             );
         } else {
-            attend_heads(q, k, v, dh, ctx, scores);
+            attend_heads(self.kernel, q, k, v, dh, ctx, scores);
         }
         self.out.run(team, ctx_buf, sq, out, false);
     }
@@ -847,24 +847,25 @@ impl Network {
     /// The network of `cfg` and `transformer` with the weights taken from `t`,
     /// computing on `threads` threads (see [`Team::new`]).
     ///
-    /// With a packed `kernel` (AVX-512 or AVX2, which the CPU must have), the weights of
-    /// the products they dominate are packed for it (see [`Weights::new`]); with
-    /// [`Kernel::Faer`], every product is faer's.
+    /// With a packed `pack.kernel` (AVX-512, AVX2 or NEON, which the CPU must have),
+    /// the weights of the products they dominate (NEON: all) are packed for it, stored
+    /// with `pack.precision` (see [`Weights::new`]); with [`Pack::FAER`], every product
+    /// is faer's.
     pub(crate) fn load(
         cfg: &ActConfig,
         transformer: Transformer,
         t: &mut TensorFile,
         threads: usize,
-        kernel: Kernel,
+        pack: Pack,
     ) -> Result<Self, ActError> {
         let (d, ff, a) = (cfg.dim_model, cfg.dim_feedforward, cfg.action_dim);
         let cam = &cfg.cameras[0];
-        let backbone = Backbone::load(t, (cam.height, cam.width), kernel)?;
+        let backbone = Backbone::load(t, (cam.height, cam.width), pack)?;
         let (fh, fw) = backbone.feature_hw(cam.height, cam.width);
         let (tokens, chunk) = (2 + fh * fw * cfg.cameras.len(), cfg.chunk_size);
         let proj_w = t.take("model.encoder_img_feat_input_proj.weight", &[d, 512, 1, 1])?;
         let proj_b = t.take("model.encoder_img_feat_input_proj.bias", &[d])?;
-        let img_proj = Linear::new(&proj_w, proj_b, (d, 512), fh * fw, kernel);
+        let img_proj = Linear::new(&proj_w, proj_b, (d, 512), fh * fw, pack);
         // Latent input is zeros at inference: its token is the projection's bias.
         let latent_in = (d, cfg.latent_dim);
         let latent = Linear::load(
@@ -872,16 +873,11 @@ impl Network {
             "model.encoder_latent_input_proj",
             latent_in,
             1,
-            Kernel::Faer,
+            Pack::FAER,
         )?;
         let state_in = (d, cfg.state_dim);
-        let state_proj = Linear::load(
-            t,
-            "model.encoder_robot_state_input_proj",
-            state_in,
-            1,
-            kernel,
-        )?;
+        let state_proj =
+            Linear::load(t, "model.encoder_robot_state_input_proj", state_in, 1, pack)?;
         let pos_1d = t.take("model.encoder_1d_feature_pos_embed.weight", &[2, d])?;
         let pos = encoder_pos(&pos_1d, cfg.cameras.len(), (fh, fw), d);
         let query_pos = t.take("model.decoder_pos_embed.weight", &[chunk, d])?;
@@ -897,9 +893,9 @@ impl Network {
                     heads,
                     (&pos, tokens),
                     None,
-                    kernel,
+                    pack,
                 )?,
-                ffn: FeedForward::load(t, &p, (d, ff), tokens, act, kernel)?,
+                ffn: FeedForward::load(t, &p, (d, ff), tokens, act, pack)?,
                 norm1: Norm::load(t, &format!("{p}.norm1"), d)?,
                 norm2: Norm::load(t, &format!("{p}.norm2"), d)?,
             });
@@ -919,7 +915,7 @@ impl Network {
                     heads,
                     (&query_pos, chunk),
                     None,
-                    kernel,
+                    pack,
                 )?,
                 cross_attn: Attention::load(
                     t,
@@ -927,16 +923,16 @@ impl Network {
                     heads,
                     (&query_pos, chunk),
                     Some((&pos, tokens)),
-                    kernel,
+                    pack,
                 )?,
-                ffn: FeedForward::load(t, &p, (d, ff), chunk, act, kernel)?,
+                ffn: FeedForward::load(t, &p, (d, ff), chunk, act, pack)?,
                 norm1: Norm::load(t, &format!("{p}.norm1"), d)?,
                 norm2: Norm::load(t, &format!("{p}.norm2"), d)?,
                 norm3: Norm::load(t, &format!("{p}.norm3"), d)?,
             });
         }
         let decoder_norm = Norm::load(t, "model.decoder.norm", d)?;
-        let action_head = Linear::load(t, "model.action_head", (a, d), chunk, kernel)?;
+        let action_head = Linear::load(t, "model.action_head", (a, d), chunk, pack)?;
         // An `act_velocity` checkpoint declares its head (its tensors are then required,
         // or refused as unexpected); a plain `act` one has it where its tensors are.
         let has_head = cfg.velocity_head.unwrap_or_else(|| {
@@ -944,13 +940,7 @@ impl Network {
                 || t.tensors.contains_key("model.velocity_head.bias")
         });
         let velocity_head = if has_head {
-            Some(Linear::load(
-                t,
-                "model.velocity_head",
-                (a, d),
-                chunk,
-                kernel,
-            )?)
+            Some(Linear::load(t, "model.velocity_head", (a, d), chunk, pack)?)
         } else {
             None
         };

@@ -17,7 +17,7 @@ use faer::{MatMut, MatRef};
 
 use super::lanes::vectorised;
 use super::net::grow;
-use super::packed::{Epilogue, Kernel, Weights};
+use super::packed::{Epilogue, Pack, Weights};
 use super::team::Team;
 
 /// Channels handled together by the transforms (one AVX-512 register of f32).
@@ -141,12 +141,12 @@ impl Winograd {
     /// From im2col-packed weights `w[(ky * 3 + kx) * cin + c][cout]`; `cin` and `cout`
     /// must be multiples of [`LANES`]; `(h, w)` is the map it runs on (its size picks
     /// the tiling, and its tiles per product are the `rows` of [`Weights::new`], with
-    /// `kernel`).
+    /// `pack`).
     pub(super) fn new(
         w: &[f32],
         (cin, cout): (usize, usize),
         (h, width): (usize, usize),
-        kernel: Kernel,
+        pack: Pack,
     ) -> Self {
         const G2: [[f64; 3]; 4] = [
             [1.0, 0.0, 0.0],
@@ -197,7 +197,7 @@ impl Winograd {
         };
         wg.u = u
             .chunks_exact(cin * cout)
-            .map(|plane| Weights::new(plane.to_vec(), cin, cout, rows, kernel))
+            .map(|plane| Weights::new(plane.to_vec(), cin, cout, rows, pack))
             .collect();
         wg
     }
@@ -556,7 +556,8 @@ fn output(
 
 #[cfg(test)]
 mod tests {
-    use super::{Kernel, Winograd};
+    use super::Winograd;
+    use crate::act::packed::{Kernel, Pack};
     use crate::act::team::Team;
     use crate::act::test_values::values;
 
@@ -607,7 +608,7 @@ mod tests {
             .filter(|k| k.missing_feature().is_none());
         let picks = [(0, 0), (64, 64)];
         for (kernel, picks) in kernels.flat_map(|k| picks.map(|p| (k, p))) {
-            let wg = Winograd::new(&wt, (ci, co), picks, kernel);
+            let wg = Winograd::new(&wt, (ci, co), picks, Pack::f32(kernel));
             assert_eq!(wg.m, if picks.0 == 0 { 2 } else { 4 });
             for (h, w) in [(1, 1), (2, 3), (7, 5), (8, 10), (15, 20), (33, 34)] {
                 let x = values(h * w * ci, 3);

@@ -14,12 +14,17 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 use tonav_policy::act::KernelChoice;
 
-/// The matrix kernels, each forced in turn by the tests and the benchmark.
-pub const KERNELS: [KernelChoice; 3] =
-    [KernelChoice::Avx512, KernelChoice::Avx2, KernelChoice::Faer];
+/// The matrix kernels, each forced in turn by the tests and the benchmark, fastest
+/// first (the order of `KernelChoice::Auto`'s pick).
+pub const KERNELS: [KernelChoice; 4] = [
+    KernelChoice::Avx512,
+    KernelChoice::Avx2,
+    KernelChoice::Neon,
+    KernelChoice::Faer,
+];
 
 /// The kernels this CPU runs, forced (faer's always; AVX2 and AVX-512 where it has
-/// them). Prints the ones it skips.
+/// them, NEON on aarch64). Prints the ones it skips.
 pub fn available_kernels() -> Vec<KernelChoice> {
     KERNELS
         .into_iter()
