@@ -484,8 +484,8 @@ pub struct LoadOptions {
     /// through faer on row-major weights: the same results to rounding, slower); `true`
     /// runs [`LoadOptions::kernel`].
     pub pack_weights: bool,
-    /// The matrix kernel (default [`KernelChoice::Auto`]: AVX-512F, else AVX2 + FMA,
-    /// else faer), when [`LoadOptions::pack_weights`] is `true`. Forcing a kernel the
+    /// The matrix kernel (default [`KernelChoice::Auto`]: AVX-512F, else AVX2 + FMA, else
+    /// NEON, else faer), when [`LoadOptions::pack_weights`] is `true`. Forcing a kernel the
     /// CPU lacks is [`ActError::Kernel`] at load.
     pub kernel: KernelChoice,
     /// How the packed weights are stored (default [`WeightPrecision::F32`]);
