@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The ACT engine (tonav-policy, feature `act`) cross-built for aarch64 Linux (the Go2-W's
-# Jetson) and its LeRobot parity tests (a subset, see PARITY_TESTS) run under qemu
-# user-mode emulation. Correctness only: emulated timings mean nothing. Installs what it
+# Jetson): its unit tests (the NEON tile kernel and attention products against the
+# definition, f32 and bf16), its LeRobot parity tests (a subset, see PARITY_TESTS) and
+# its zero-allocation test (tests/act_alloc.rs) run under qemu user-mode emulation.
+# Correctness only: emulated timings mean nothing. Installs what it
 # lacks (the rustup target; gcc-aarch64-linux-gnu, libc6-dev-arm64-cross and qemu-user
 # from apt, as root or through sudo). If that is impossible it says so and fails, unless
 # TONAV_SKIP_AARCH64=1, which turns the failure into a skip (still announced).
@@ -58,14 +60,16 @@ machine=$("$QEMU" -L "$SYSROOT" "$probe/m") || not_run "$QEMU cannot run an aarc
 echo "uname -m under $QEMU: $machine"
 [ "$machine" = aarch64 ] || not_run "$QEMU reports machine '$machine', not aarch64"
 
-# The tests whose forward runs on this architecture's code (faer's NEON kernels, the
-# engine's own loops compiled for aarch64): LeRobot parity on each fixture, the
-# paper-size network among them, and the typed error for the x86-only kernels. Left out,
-# for time (about 13 s to 3 min each under emulation, 7 min for all of them): the
-# loading and configuration checks, which compute no forward and run on x86-64 CI
-# (`cargo test`); full_size_prenorm_gelu_gives_one_chunk_on_every_configuration and
-# packed_and_row_major_weights_give_the_same_chunk, which compare kernels and thread
-# counts with one another and have one kernel (faer) to compare here.
+# The tests whose forward runs on this architecture's code (the NEON kernel, `Auto`'s
+# pick here, and faer's NEON kernels; the engine's own loops compiled for aarch64):
+# LeRobot parity on each fixture, the paper-size network among them, with f32 and with
+# bf16 weights; NEON against faer's row-major path; the typed errors for the x86-only
+# kernels and for bf16 on faer's. Left out, for time (about 13 s to 3 min each under
+# emulation): the loading and configuration checks, which compute no forward and run on
+# x86-64 CI (`cargo test`), and
+# full_size_prenorm_gelu_gives_one_chunk_on_every_configuration (kernels and thread
+# counts against one another on the paper-size network; the small fixtures'
+# packed_and_row_major_weights_give_the_same_chunk compares NEON with faer here).
 PARITY_TESTS=(
   plain_lerobot_checkpoint_matches_lerobot_within_1e4
   velocity_head_checkpoint_matches_lerobot_decoder_plus_head
@@ -75,22 +79,34 @@ PARITY_TESTS=(
   prenorm_gelu_checkpoint_matches_lerobot_within_1e4
   identity_action_normalisation_passes_the_network_output_through
   a_forced_kernel_the_cpu_lacks_is_refused_at_load
+  packed_and_row_major_weights_give_the_same_chunk
+  bf16_weights_match_lerobot_within_2e2
+  bf16_weights_with_faer_are_refused_at_load
 )
-# Not run here: tests/act_alloc.rs. On aarch64 faer's matrix multiply is the `gemm`
-# crate's, which allocates its packing buffers on every product above nano-gemm's size
-# (on x86-64 with AVX2 or AVX-512, faer uses private-gemm-x86, which does not), so the
-# forward allocates there and the test fails: a known gap, not a regression.
-echo "!! act_alloc NOT run on aarch64: faer's matrix multiply allocates on every product there (known gap)"
+
+# Release builds: the full-size forwards (dozens of them, in the parity and allocation
+# tests) take tens of seconds each under emulation at the test profile's opt-level 1.
 
 # The crate's unit tests first (exp / erf / GELU against f64, Winograd against the direct
 # convolution, the kernel feature checks; seconds).
-cargo test -p tonav-policy --features act --target "$TARGET" --lib
+cargo test --release -p tonav-policy --features act --target "$TARGET" --lib
 
 log=$(mktemp)
 trap 'rm -rf "$probe" "$log"' EXIT
-cargo test -p tonav-policy --features act --target "$TARGET" --test act_parity \
+cargo test --release -p tonav-policy --features act --target "$TARGET" --test act_parity \
   -- --exact --show-output "${PARITY_TESTS[@]}" 2>&1 | tee "$log"
 # A test renamed in act_parity.rs would silently drop out of an --exact list.
 grep -q "^test result: ok. ${#PARITY_TESTS[@]} passed; 0 failed" "$log" \
   || { echo "!! aarch64 parity: expected ${#PARITY_TESTS[@]} tests to pass (a test renamed?)" >&2; exit 1; }
-echo "aarch64 parity: the unit tests and ${#PARITY_TESTS[@]} parity tests passed under $QEMU"
+
+# No heap allocation per forward after load with the NEON kernel (f32 and bf16 weights,
+# one thread and two; it runs every product of the forward here). KernelChoice::Faer is
+# not counted on aarch64: faer's matrix multiply is the `gemm` crate's there, which
+# allocates its packing buffers on every product above nano-gemm's size.
+cargo test --release -p tonav-policy --features act --target "$TARGET" --test act_alloc \
+  -- --show-output 2>&1 | tee "$log"
+grep -q "^test result: ok. 1 passed; 0 failed" "$log" \
+  || { echo "!! aarch64: act_alloc did not pass" >&2; exit 1; }
+grep -q "Neon Bf16: 0 allocations" "$log" \
+  || { echo "!! aarch64: act_alloc counted no NEON bf16 configuration" >&2; exit 1; }
+echo "aarch64: the unit tests, ${#PARITY_TESTS[@]} parity tests and act_alloc passed under $QEMU"
