@@ -841,10 +841,11 @@ fn packed_kernels() -> Vec<KernelChoice> {
 }
 
 /// Largest |d| from LeRobot's chunk (normalised and raw) with bf16 weights, over every
-/// fixture with a LeRobot reference here. Measured with the AVX2 kernel (x86-64, the
-/// same on one thread and two): small fixture 4.4e-3 normalised / 3.5e-3 raw,
-/// paper-size 1.17e-2 / 8.2e-3, pre-norm GELU 1.06e-2 / 1.11e-2 (the test prints
-/// them); f32 weights stay within 1e-4.
+/// fixture with a LeRobot reference here. Measured (the same on one thread and two),
+/// normalised / raw: AVX2 (x86-64) small fixture 4.4e-3 / 3.5e-3, paper-size
+/// 1.17e-2 / 8.2e-3, pre-norm GELU 1.06e-2 / 1.11e-2; NEON (aarch64 under qemu, which
+/// also stores the early convolutions as bf16) 6.2e-3 / 3.7e-3, 1.40e-2 / 9.2e-3,
+/// 1.11e-2 / 1.22e-2 (the test prints them); f32 weights stay within 1e-4.
 const BF16_TOLERANCE: f32 = 2e-2;
 
 /// bf16 weights (`LoadOptions::weights`), with each packed kernel this CPU has, on one

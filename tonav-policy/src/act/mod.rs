@@ -466,8 +466,8 @@ pub enum WeightPrecision {
     #[default]
     F32,
     /// bf16, opt-in: needs a packed kernel ([`ActError::Precision`] otherwise). On the
-    /// test fixtures the normalised chunk differs from LeRobot's by up to 1.2e-2 (the
-    /// paper-size one; parity tests bound it by 2e-2).
+    /// test fixtures the normalised chunk differs from LeRobot's by up to 1.2e-2 (AVX2)
+    /// or 1.4e-2 (NEON), on the paper-size one; the parity tests bound it by 2e-2.
     Bf16,
 }
 
