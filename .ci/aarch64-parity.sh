@@ -84,6 +84,12 @@ PARITY_TESTS=(
   bf16_weights_with_faer_are_refused_at_load
 )
 
+# The bf16 parity and the allocation count run on the small and pre-norm fixtures only
+# (TONAV_SKIP_FULL_SIZE=1): the allocation count alone would run two dozen paper-size
+# forwards. The paper-size network's f32 parity (full_size_checkpoint_matches_lerobot_
+# within_1e4, NEON and faer, one and two threads) still runs here.
+export TONAV_SKIP_FULL_SIZE=1
+
 # Release builds: the full-size forwards (dozens of them, in the parity and allocation
 # tests) take tens of seconds each under emulation at the test profile's opt-level 1.
 

@@ -73,13 +73,10 @@ fn predict_does_not_allocate_after_load_on_one_or_two_threads() {
         configs.len() >= 4,
         "a packed kernel runs on every CPU this is tested on"
     );
+    let fixtures = act_common::forward_fixtures("alloc");
     let mut counts = Vec::new();
     for &(threads, kernel) in &configs {
-        for (fixture, tag) in [
-            (act_common::FIXTURE, "alloc-small"),
-            (act_common::FIXTURE_FULL, "alloc-full"),
-            (act_common::FIXTURE_PRENORM, "alloc-prenorm"),
-        ] {
+        for (fixture, tag) in &fixtures {
             let n = allocations(
                 fixture,
                 &format!("{tag}-{threads}-{:?}-{:?}", kernel.0, kernel.1),
@@ -94,5 +91,5 @@ fn predict_does_not_allocate_after_load_on_one_or_two_threads() {
             counts.push(n);
         }
     }
-    assert_eq!(counts, vec![0; 3 * configs.len()]);
+    assert_eq!(counts, vec![0; fixtures.len() * configs.len()]);
 }

@@ -857,12 +857,8 @@ const BF16_TOLERANCE: f32 = 2e-2;
 fn bf16_weights_match_lerobot_within_2e2() {
     let header = "model.safetensors.header.json";
     let mut worst = (0.0_f32, 0.0_f32);
-    for (fixture, tag) in [
-        (FIXTURE, "bf16-small"),
-        (FIXTURE_FULL, "bf16-full"),
-        (FIXTURE_PRENORM, "bf16-prenorm"),
-    ] {
-        let dir = checkpoint(fixture, tag, header, None, |_| {});
+    for (fixture, tag) in act_common::forward_fixtures("bf16") {
+        let dir = checkpoint(fixture, &tag, header, None, |_| {});
         let r = reference(fixture);
         let (state, images) = observation_images(&r);
         let images: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();

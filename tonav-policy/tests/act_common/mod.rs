@@ -48,6 +48,26 @@ pub const FIXTURE_2CAM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/act_f
 /// state and action, chunk 100.
 pub const FIXTURE_PRENORM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/act_fixture_prenorm");
 
+/// The small, paper-size and pre-norm fixtures with a tag each, for the checks that run
+/// forwards on all three; without the paper-size one when `TONAV_SKIP_FULL_SIZE=1`
+/// (`.ci/aarch64-parity.sh` under emulation, where its forward takes tens of seconds;
+/// the small fixtures already run every product above faer's small-matrix size).
+pub fn forward_fixtures(prefix: &str) -> Vec<(&'static str, String)> {
+    let skip_full = std::env::var("TONAV_SKIP_FULL_SIZE").is_ok_and(|v| v == "1");
+    if skip_full {
+        eprintln!("TONAV_SKIP_FULL_SIZE=1: the paper-size fixture is left out");
+    }
+    [
+        (FIXTURE, "small"),
+        (FIXTURE_FULL, "full"),
+        (FIXTURE_PRENORM, "prenorm"),
+    ]
+    .into_iter()
+    .filter(|&(f, _)| !(skip_full && f == FIXTURE_FULL))
+    .map(|(f, tag)| (f, format!("{prefix}-{tag}")))
+    .collect()
+}
+
 pub fn fnv1a(name: &str) -> u32 {
     name.bytes().fold(0x811C_9DC5_u32, |h, b| {
         (h ^ u32::from(b)).wrapping_mul(0x0100_0193)
