@@ -14,12 +14,17 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 use tonav_policy::act::KernelChoice;
 
-/// The matrix kernels, each forced in turn by the tests and the benchmark.
-pub const KERNELS: [KernelChoice; 3] =
-    [KernelChoice::Avx512, KernelChoice::Avx2, KernelChoice::Faer];
+/// The matrix kernels, each forced in turn by the tests and the benchmark, fastest
+/// first (the order of `KernelChoice::Auto`'s pick).
+pub const KERNELS: [KernelChoice; 4] = [
+    KernelChoice::Avx512,
+    KernelChoice::Avx2,
+    KernelChoice::Neon,
+    KernelChoice::Faer,
+];
 
 /// The kernels this CPU runs, forced (faer's always; AVX2 and AVX-512 where it has
-/// them). Prints the ones it skips.
+/// them, NEON on aarch64). Prints the ones it skips.
 pub fn available_kernels() -> Vec<KernelChoice> {
     KERNELS
         .into_iter()
@@ -42,6 +47,26 @@ pub const FIXTURE_2CAM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/act_f
 /// The two-camera config with a pre-norm GELU transformer (two decoder layers), MIN_MAX
 /// state and action, chunk 100.
 pub const FIXTURE_PRENORM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/act_fixture_prenorm");
+
+/// The small, paper-size and pre-norm fixtures with a tag each, for the checks that run
+/// forwards on all three; without the paper-size one when `TONAV_SKIP_FULL_SIZE=1`
+/// (`.ci/aarch64-parity.sh` under emulation, where its forward takes tens of seconds;
+/// the small fixtures already run every product above faer's small-matrix size).
+pub fn forward_fixtures(prefix: &str) -> Vec<(&'static str, String)> {
+    let skip_full = std::env::var("TONAV_SKIP_FULL_SIZE").is_ok_and(|v| v == "1");
+    if skip_full {
+        eprintln!("TONAV_SKIP_FULL_SIZE=1: the paper-size fixture is left out");
+    }
+    [
+        (FIXTURE, "small"),
+        (FIXTURE_FULL, "full"),
+        (FIXTURE_PRENORM, "prenorm"),
+    ]
+    .into_iter()
+    .filter(|&(f, _)| !(skip_full && f == FIXTURE_FULL))
+    .map(|(f, tag)| (f, format!("{prefix}-{tag}")))
+    .collect()
+}
 
 pub fn fnv1a(name: &str) -> u32 {
     name.bytes().fold(0x811C_9DC5_u32, |h, b| {
