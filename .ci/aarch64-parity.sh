@@ -110,8 +110,8 @@ grep -q "^test result: ok. ${#PARITY_TESTS[@]} passed; 0 failed" "$log" \
 # not counted on aarch64: faer's matrix multiply is the `gemm` crate's there, which
 # allocates its packing buffers on every product above nano-gemm's size.
 cargo test --release -p tonav-policy --features act --target "$TARGET" --test act_alloc \
-  -- --show-output 2>&1 | tee "$log"
-grep -q "^test result: ok. 1 passed; 0 failed" "$log" \
+  2>&1 | tee "$log"
+grep -q "^act_alloc: ok" "$log" \
   || { echo "!! aarch64: act_alloc did not pass" >&2; exit 1; }
 grep -q "Neon Bf16: 0 allocations" "$log" \
   || { echo "!! aarch64: act_alloc counted no NEON bf16 configuration" >&2; exit 1; }

@@ -51,9 +51,9 @@ fn allocations(
 const FORWARDS: usize = 5;
 
 /// `predict` allocates nothing after load, single-threaded and with the worker thread.
-/// (One test, so that no other test thread allocates while this one counts.)
-#[test]
-fn predict_does_not_allocate_after_load_on_one_or_two_threads() {
+/// A `harness = false` test (its own `main`): no other thread of the process allocates
+/// while this one counts. It ends with `act_alloc: ok` or panics (exit status 101).
+fn main() {
     let mut configs: Vec<(usize, (KernelChoice, WeightPrecision))> =
         act_common::available_kernels()
             .into_iter()
@@ -92,4 +92,8 @@ fn predict_does_not_allocate_after_load_on_one_or_two_threads() {
         }
     }
     assert_eq!(counts, vec![0; fixtures.len() * configs.len()]);
+    println!(
+        "act_alloc: ok ({} configurations, no allocation after load)",
+        counts.len()
+    );
 }

@@ -61,6 +61,7 @@ pub use checkpoint::{
 use checkpoint::{TensorFile, processor_state_file};
 pub use image::ImageResize;
 use packed::{Kernel, Pack};
+use team::SecondHalf;
 use tonav_core::{ActionVelocity, ActionVelocityChunk, JointVector, TimeDelta, Timestamp};
 
 /// What went wrong loading a checkpoint or running the policy.
@@ -653,17 +654,35 @@ impl ActPolicy {
         Ok(policy)
     }
 
-    /// One pass on zeros: sizes every working buffer (and the worker thread's GEMM
-    /// workspace), so that later forwards allocate nothing.
+    /// Passes on zeros: size every working buffer and, with two threads, run every job
+    /// once on each thread (its second halves on the worker, then on the caller), so
+    /// that state a thread creates lazily (faer's GEMM workspace) exists before the first
+    /// real forward, whichever thread timing then hands a job to: later forwards
+    /// allocate nothing.
     fn warm_up(&mut self) -> Result<(), ActError> {
         let state = vec![0.0; self.config.state_dim];
         let images: Vec<Vec<f32>> = self.image_bufs.clone();
         let refs: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();
-        self.predict(&Observation {
-            state: &state,
-            images: &refs,
-        })?;
-        Ok(())
+        let passes: &[SecondHalf] = if self.net.threads() > 1 {
+            &[SecondHalf::Worker, SecondHalf::Caller]
+        } else {
+            &[SecondHalf::Either]
+        };
+        let mut result = Ok(());
+        for &who in passes {
+            self.net.set_second_half(who);
+            result = self
+                .predict(&Observation {
+                    state: &state,
+                    images: &refs,
+                })
+                .map(|_| ());
+            if result.is_err() {
+                break;
+            }
+        }
+        self.net.set_second_half(SecondHalf::Either);
+        result
     }
 
     /// The validated configuration.

@@ -14,7 +14,7 @@ use super::ActError;
 use super::checkpoint::{ActConfig, Activation, TensorFile, Transformer};
 use super::lanes::{self, vectorised};
 use super::packed::{Epilogue, Kernel, Pack, Weights, WeightsRef, attention_product};
-use super::team::Team;
+use super::team::{SecondHalf, Team};
 use super::winograd::{self, Winograd};
 
 /// Products below this many multiply-adds run on one thread (a fork-join costs a few
@@ -971,6 +971,11 @@ impl Network {
     }
 
     /// Replaces the compute team by one of `threads` threads.
+    /// See [`Team::set_second_half`] (for the warm-up forwards).
+    pub(crate) fn set_second_half(&mut self, who: SecondHalf) {
+        self.team.set_second_half(who);
+    }
+
     pub(crate) fn set_threads(&mut self, threads: usize) -> Result<(), ActError> {
         self.team = Team::new(threads).map_err(thread_error)?;
         Ok(())

@@ -113,6 +113,9 @@ struct Resolve<'a> {
     shared: &'a Shared,
     posted: usize,
     resolved: bool,
+    /// Wait for the worker rather than claim the job (see
+    /// [`Team::set_worker_runs_its_half`]).
+    wait: bool,
 }
 
 impl Resolve<'_> {
@@ -132,7 +135,7 @@ impl Resolve<'_> {
 
 impl Drop for Resolve<'_> {
     fn drop(&mut self) {
-        if self.resolved || self.claim() {
+        if self.resolved || (!self.wait && self.claim()) {
             return;
         }
         let mut spins = 0_u32;
@@ -150,6 +153,19 @@ impl Drop for Resolve<'_> {
 /// The calling thread plus at most one persistent worker.
 pub(crate) struct Team {
     worker: Option<Worker>,
+    /// Who runs the second half of a [`Team::join`].
+    second_half: SecondHalf,
+}
+
+/// Who runs the second half of a [`Team::join`] (see [`Team::set_second_half`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum SecondHalf {
+    /// Whichever thread claims it first (the normal mode).
+    Either,
+    /// Always the worker.
+    Worker,
+    /// Always the caller, after the first half.
+    Caller,
 }
 
 impl Team {
@@ -157,7 +173,10 @@ impl Team {
     /// the caller alone.
     pub(crate) fn new(threads: usize) -> std::io::Result<Self> {
         if threads < 2 {
-            return Ok(Self { worker: None });
+            return Ok(Self {
+                worker: None,
+                second_half: SecondHalf::Either,
+            });
         }
         let shared = Arc::new(Shared {
             posted: AtomicUsize::new(0),
@@ -177,7 +196,17 @@ impl Team {
                 shared,
                 posted: 0,
             }),
+            second_half: SecondHalf::Either,
         })
+    }
+
+    /// Who runs the second half of each [`Team::join`]. For warm-up passes: state that a
+    /// thread creates lazily on first use (a GEMM library's thread-local workspace) is
+    /// created on each thread for every job in a pass with [`SecondHalf::Worker`] and
+    /// one with [`SecondHalf::Caller`], and not later, in a forward that must not
+    /// allocate, the first time timing hands a job to the other thread.
+    pub(crate) fn set_second_half(&mut self, who: SecondHalf) {
+        self.second_half = who;
     }
 
     /// Threads that share the work: 1 or 2.
@@ -190,7 +219,12 @@ impl Team {
     /// returns when both have finished. A panic of `b` on the worker is resumed here
     /// after both have finished.
     pub(crate) fn join(&mut self, a: impl FnOnce(), b: impl FnOnce() + Send) {
-        let Some(w) = &mut self.worker else {
+        let second_half = self.second_half;
+        let Some(w) = self
+            .worker
+            .as_mut()
+            .filter(|_| second_half != SecondHalf::Caller)
+        else {
             a();
             b();
             return;
@@ -220,9 +254,10 @@ impl Team {
             shared: &w.shared,
             posted: w.posted,
             resolved: false,
+            wait: second_half == SecondHalf::Worker,
         };
         a();
-        if resolve.claim() {
+        if !resolve.wait && resolve.claim() {
             resolve.resolved = true;
             call();
             return;
@@ -251,7 +286,7 @@ impl Drop for Team {
 
 #[cfg(test)]
 mod tests {
-    use super::Team;
+    use super::{SecondHalf, Team};
 
     #[test]
     fn both_halves_run_and_write_their_own_data() {
@@ -269,6 +304,22 @@ mod tests {
             let sum: u64 = (1..=50).sum();
             assert!(data[..400].iter().all(|&v| v == sum));
             assert!(data[400..].iter().all(|&v| v == 2 * sum));
+        }
+    }
+
+    #[test]
+    fn the_second_half_runs_where_it_is_told_to() {
+        let mut team = Team::new(2).unwrap();
+        let caller = std::thread::current().id();
+        for (who, on_caller) in [(SecondHalf::Worker, false), (SecondHalf::Caller, true)] {
+            team.set_second_half(who);
+            for _ in 0..20 {
+                let mut ran_on = None;
+                // An empty first half: in the normal mode the caller would often claim
+                // the second.
+                team.join(|| {}, || ran_on = Some(std::thread::current().id()));
+                assert_eq!(ran_on == Some(caller), on_caller, "{who:?}");
+            }
         }
     }
 
