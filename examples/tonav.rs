@@ -5,6 +5,7 @@
 //! cargo run --release --example tonav -- sim --task drawer --seed 7 --json drawer.json
 //! cargo run --release --example tonav -- config --print-default > tonav.toml
 //! cargo run --release --example tonav -- teleop --master sim --follower sim --record /tmp/teleop
+//! cargo run --release --example tonav --features act -- eval --task drawer --policy DIR --seeds 20
 //! cargo run --release --example tonav --features go2 -- robot --dry-run --base go2 --task drawer --frames frames.txt
 //! ```
 //!
@@ -22,6 +23,8 @@ use clap::{Arg, ArgAction, ArgMatches, Command};
 mod ablate;
 #[path = "tonav/bench.rs"]
 mod bench;
+#[path = "tonav/eval.rs"]
+mod eval;
 #[path = "tonav/plot.rs"]
 mod plot;
 #[cfg(feature = "ppcot")]
@@ -155,6 +158,7 @@ fn cli() -> Command {
                 .arg(Arg::new("check").long("check").value_name("FILE")),
         )
         .subcommand(teleop_cli())
+        .subcommand(eval::cli())
 }
 
 /// A number that is finite and > 0 (durations, rates).
@@ -279,6 +283,7 @@ fn sim(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, MissionError> {
         seed: m.get_one::<u64>("seed").copied(),
         record_trace: m.get_one::<String>("plot").is_some(),
         plan: None,
+        manipulate_from: None,
     };
     let plot_dir = m.get_one::<String>("plot").map(PathBuf::from);
     // Output places are checked before anything runs: a run's results are not lost to
@@ -617,6 +622,7 @@ fn main() -> ExitCode {
         Some(("robot", m)) => robot::run(m, &interrupt),
         Some(("config", m)) => config_cmd(m),
         Some(("teleop", m)) => teleop_cmd(m, &interrupt),
+        Some(("eval", m)) => eval::run(m, &interrupt),
         _ => Ok(false),
     };
     match result {
@@ -717,5 +723,18 @@ mod tests {
         cli()
             .try_get_matches_from(["tonav", "sim", "--ablate", "--seeds", "1"])
             .unwrap();
+    }
+
+    #[test]
+    fn eval_refuses_zero_seeds_and_defaults_to_the_library_first_seed() {
+        assert!(refused(&["tonav", "eval", "--seeds", "0"]).contains("--seeds"));
+        let alone = refused(&["tonav", "eval", "--policy-latency-ms", "50"]);
+        assert!(alone.contains("--policy"), "{alone}");
+        let m = cli().try_get_matches_from(["tonav", "eval"]).unwrap();
+        let (_, e) = m.subcommand().unwrap();
+        assert_eq!(
+            e.get_one::<u64>("first-seed").copied(),
+            Some(tonav::mission::evaluation::EVAL_FIRST_SEED)
+        );
     }
 }

@@ -22,6 +22,7 @@ fn run_with(scenario: &Scenario, config: &MissionConfig, seed: u64, record: bool
         seed: Some(seed),
         record_trace: record,
         plan: None,
+        manipulate_from: None,
     };
     let mut lines = Vec::new();
     let run = run_scenario(

@@ -33,6 +33,8 @@ mod act_source;
 mod config;
 mod devices;
 mod error;
+#[cfg(feature = "sim")]
+pub mod evaluation;
 mod manipulation;
 mod manipulation_meter;
 mod obstacle_memory;
@@ -57,7 +59,7 @@ pub use devices::{
     ArmChunk, CHUNK_LEN, ChunkSource, DemonstratorSource, Monitor, Robot, TickRecord,
 };
 pub use error::MissionError;
-pub use pipeline::{MissionTask, pose_error, run_mission, step_text};
+pub use pipeline::{MissionStart, MissionTask, pose_error, run_mission, step_text};
 pub use report::{
     ChunkRejectionRecord, ManipulationMetrics, ManipulationSourceKind, MissionReport,
     PerceptionMetrics, PlannerKind, PolicyLatency, PolicyVelocitySource, PoseError, SafeStopReason,

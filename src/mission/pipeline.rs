@@ -41,6 +41,22 @@ pub struct MissionTask {
     pub gains: Option<(f64, f64)>,
     /// The run's seed, for the report.
     pub seed: Option<u64>,
+    /// Where the mission starts: with the navigation (the default) or, for evaluating a
+    /// manipulation policy, with the base already at a manipulation-ready pose.
+    pub start: MissionStart,
+}
+
+/// Where a mission starts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum MissionStart {
+    /// The plan's sub-goals, then the approach, then the manipulation.
+    #[default]
+    Navigate,
+    /// The manipulation at once: the base already stands at a manipulation-ready pose
+    /// (put there by whoever runs the mission, e.g. drawn from the approach-end
+    /// distribution). The sub-goal and approach stages are not run; the report counts the
+    /// navigation as given (`navigation_success`, no `time_to_ready_s` or `ready_e_*`).
+    Manipulate,
 }
 
 /// Formats a plan step for progress lines and the report.
@@ -655,6 +671,17 @@ where
         stages: &mut Vec<StageRecord>,
     ) -> Result<StagesOutcome, MissionError> {
         let mut outcome = StagesOutcome::default();
+        if task.start == MissionStart::Manipulate {
+            self.say("starting at the manipulation: the base is at a manipulation-ready pose");
+            let man = self.stage(
+                Stage::Manipulation,
+                stages,
+                |r| r.manipulate(source),
+                manipulation_detail,
+            )?;
+            outcome.manipulation = man.ok();
+            return Ok(outcome);
+        }
         let sub = self.stage(
             Stage::Subgoals,
             stages,
@@ -677,12 +704,7 @@ where
             Stage::Manipulation,
             stages,
             |r| r.manipulate(source),
-            |m| {
-                format!(
-                    "{} chunks, tracking RMS {:.4} rad",
-                    m.chunks_submitted, m.tracking_rms_rad
-                )
-            },
+            manipulation_detail,
         )?;
         outcome.manipulation = man.ok();
         Ok(outcome)
@@ -706,7 +728,7 @@ where
             (Some(b), Some(r)) => Some(pose_error(&b, &r)),
             _ => None,
         };
-        let navigation_success = outcome.ready.is_some();
+        let navigation_success = outcome.ready.is_some() || task.start == MissionStart::Manipulate;
         let manipulation_done = outcome.manipulation.is_some();
         let manipulation_success = if manipulation_done {
             self.monitor.task_success()
@@ -748,6 +770,14 @@ where
             success,
         }
     }
+}
+
+/// The manipulation stage's record detail.
+fn manipulation_detail(m: &ManipulationMetrics) -> String {
+    format!(
+        "{} chunks, tracking RMS {:.4} rad",
+        m.chunks_submitted, m.tracking_rms_rad
+    )
 }
 
 /// The final base pose against the ready pose, in the ready pose's frame.

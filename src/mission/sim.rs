@@ -17,10 +17,10 @@ use std::sync::atomic::AtomicBool;
 use tonav_core::Pose3;
 /// The simulator's pacer (defined in `tonav-sim`).
 pub use tonav_sim::SimPacer;
-use tonav_sim::{GroundTruth, JointTrajectory, Scenario, Sim, SimError, TaskKind};
+use tonav_sim::{GroundTruth, JointTrajectory, PlanarPose, Scenario, Sim, SimError, TaskKind};
 
 use super::devices::{ChunkSource, DemonstratorSource, Monitor, Robot, TickRecord};
-use super::pipeline::{MissionTask, run_mission};
+use super::pipeline::{MissionStart, MissionTask, run_mission};
 use super::report::{MissionReport, PlannerKind, Stage};
 use super::{MissionConfig, MissionError};
 
@@ -120,6 +120,10 @@ pub struct SimRunOptions {
     pub record_trace: bool,
     /// A plan to use instead of the scenario's scripted one, with who made it.
     pub plan: Option<(Vec<tonav_core::NavStep>, PlannerKind)>,
+    /// Skip the navigation: the base is put at this pose (in the world) and the mission
+    /// starts with the manipulation ([`MissionStart::Manipulate`]), as `tonav eval` does
+    /// from a pose drawn around the manipulation-ready pose. `None`: the whole mission.
+    pub manipulate_from: Option<PlanarPose>,
 }
 
 /// A finished simulated run.
@@ -219,6 +223,9 @@ pub fn run_scenario_with(
     }
     let sim_err = |e: SimError| MissionError::device("simulator", &e);
     let sim = Sim::new(&scenario).map_err(sim_err)?;
+    if let Some(pose) = &options.manipulate_from {
+        sim.teleport_base(pose).map_err(sim_err)?;
+    }
     let mut robot = Robot::piper(
         sim.arm(),
         sim.base(),
@@ -249,6 +256,11 @@ pub fn run_scenario_with(
         stand_off_m: Some(scenario.manipulation.stand_off_m),
         gains: Some((scenario.manipulation.kp, scenario.manipulation.kd)),
         seed: Some(scenario.seed),
+        start: if options.manipulate_from.is_some() {
+            MissionStart::Manipulate
+        } else {
+            MissionStart::Navigate
+        },
     };
     let report = run_mission(
         config,

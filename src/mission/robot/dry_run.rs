@@ -44,7 +44,7 @@ use tonav_hw::{Arm, Clock, MobileBase, Odometry};
 use tonav_sim::{Scenario, Sim, SimArm, SimError};
 
 use super::super::devices::Robot;
-use super::super::pipeline::{MissionTask, run_mission};
+use super::super::pipeline::{MissionStart, MissionTask, run_mission};
 use super::super::report::{MissionReport, PlannerKind, Stage};
 use super::super::sim::{SimMonitor, SimPacer, demonstrator, task_name};
 use super::super::{MissionConfig, MissionError};
@@ -261,6 +261,7 @@ impl Parts<'_> {
             stand_off_m: Some(scenario.manipulation.stand_off_m),
             gains: Some((scenario.manipulation.kp, scenario.manipulation.kd)),
             seed: Some(scenario.seed),
+            start: MissionStart::Navigate,
         };
         let report = run_mission(
             self.config,
