@@ -463,8 +463,12 @@ impl RandomizationRanges {
     /// approach's odometry and segmentation errors, so the floor sets the spread and the
     /// measured means set the centre (the drawer's approach ends 24 mm left of the
     /// ready pose). The object moves up to 3 cm toward the robot (never
-    /// into the wall behind it), ±3 cm sideways and ±3°; the drawer opens 10–20 cm and sits
-    /// up to 3 cm lower (higher would leave `drawer.toml`'s cabinet); the switch sits ±3 cm high; the lid's stop is at 1.72–1.85 rad.
+    /// into the wall behind it), ±3 cm sideways and turns ±10° (the paper's approach,
+    /// which regulates bearing and distance only, then ends seeing it up to 10° off its
+    /// normal: [`randomize`]); the drawer opens 10–20 cm (the base stands back with its
+    /// front) and sits up to 3 cm lower (higher would leave `drawer.toml`'s cabinet); the
+    /// switch sits ±4.5 cm high (±6 cm leaves the expert's reach from some starts); the
+    /// lid's stop is at 1.72–1.85 rad.
     #[must_use]
     pub fn for_task(scenario: &Scenario) -> Self {
         // (stand-off mean, std; lateral mean, std; yaw mean, std), m and rad.
@@ -483,10 +487,10 @@ impl RandomizationRanges {
             yaw_rad: widen(measured[4], measured[5], 1.5_f64.to_radians()),
             object_x_m: Interval::new(0.0, 0.03),
             object_y_m: Interval::symmetric(0.03),
-            object_yaw_rad: Interval::symmetric(3.0_f64.to_radians()),
+            object_yaw_rad: Interval::symmetric(10.0_f64.to_radians()),
             drawer_opening_m: Interval::new(0.10, 0.20),
             drawer_height_m: Interval::new(-0.03, 0.0),
-            button_height_m: Interval::symmetric(0.03),
+            button_height_m: Interval::symmetric(0.045),
             lid_angle_rad: Interval::new(1.72, 1.85),
         }
     }
@@ -569,9 +573,15 @@ fn relative(a: &PlanarPose, b: &PlanarPose) -> PlanarPose {
 }
 
 /// Draws one episode's variation of `scenario` from `seed` within `ranges`: the object
-/// moved (and the manipulation-ready pose with it, since the approach stops relative to
-/// the object), its parameters changed, and the base pose (returned in
-/// [`EpisodeParams::base_pose`]) offset from the moved ready pose. Same seed, same draw.
+/// moved, its parameters changed, the manipulation-ready pose moved to where the
+/// paper's approach would end, and the base pose (returned in
+/// [`EpisodeParams::base_pose`]) offset from it. Same seed, same draw.
+///
+/// The approach regulates the target's bearing and its distance, not the direction it
+/// arrives from: the moved ready pose keeps the scenario's heading and stands where the
+/// target point (the camera's `stand_off_m` ahead of the camera; for the drawer, on the
+/// open drawer's front, which moves out with the drawn opening) puts it. A turned object
+/// is therefore seen off its normal by its turn.
 ///
 /// # Errors
 /// [`SimError::InvalidScenario`] for a range that is not a finite interval, or a
@@ -606,8 +616,32 @@ pub fn randomize(
             yaw_rad: object_yaw_rad,
         },
     );
-    let ready_in_obj = relative(&obj0, &scenario.manipulation.ready_pose);
-    let ready = compose(&obj, &ready_in_obj);
+    // The approach ends where the paper's AAM puts it: the target centred in the image at
+    // the stand-off, seen from the direction the robot came from. It regulates bearing
+    // and distance, not the direction of arrival, so the base keeps the nominal ready
+    // heading and only follows the target point's displacement; an object turned by
+    // `object_yaw_rad` is then seen that far off its normal.
+    // The target point is the camera's stand-off ahead of the camera (it looks level);
+    // an open drawer's front is the target, so it moves out with the opening.
+    let ready0 = scenario.manipulation.ready_pose;
+    let (s0, c0) = ready0.yaw_rad.sin_cos();
+    let reach = scenario.robot.camera.position_m[0] + scenario.manipulation.stand_off_m;
+    let target0 = PlanarPose {
+        x_m: ready0.x_m + reach * c0,
+        y_m: ready0.y_m + reach * s0,
+        yaw_rad: 0.0,
+    };
+    let mut target_in_obj = relative(&obj0, &target0);
+    if scenario.task.kind == TaskKind::Drawer {
+        let opening = drawer_opening_m.min(scenario.task.drawer.travel_m);
+        target_in_obj.x_m += opening - scenario.task.drawer.initial_opening_m;
+    }
+    let target = compose(&obj, &target_in_obj);
+    let ready = PlanarPose {
+        x_m: target.x_m - reach * c0,
+        y_m: target.y_m - reach * s0,
+        yaw_rad: ready0.yaw_rad,
+    };
     let base = compose(
         &ready,
         &PlanarPose {
@@ -701,6 +735,46 @@ mod tests {
             assert!(p.lateral_m >= r.lateral_m.min && p.lateral_m <= r.lateral_m.max);
             assert!(p.drawer_opening_m >= 0.10 && p.drawer_opening_m <= 0.20);
             assert!(p.object_x_m >= 0.0 && p.object_x_m <= 0.03);
+        }
+    }
+
+    #[test]
+    fn the_drawn_ready_pose_keeps_its_heading_and_the_target_at_the_stand_off() {
+        for name in ["drawer", "lamp", "toilet_lid"] {
+            let s = scenario(name);
+            let r = RandomizationRanges::for_task(&s);
+            let reach = s.robot.camera.position_m[0] + s.manipulation.stand_off_m;
+            let ahead = |p: &PlanarPose| {
+                compose(
+                    p,
+                    &PlanarPose {
+                        x_m: reach,
+                        y_m: 0.0,
+                        yaw_rad: 0.0,
+                    },
+                )
+            };
+            let target0 = relative(&s.task.pose, &ahead(&s.manipulation.ready_pose));
+            for seed in 0..20 {
+                let (d, p) = randomize(&s, seed, &r).unwrap_or_else(|e| panic!("{e}"));
+                let ready = d.manipulation.ready_pose;
+                assert!((ready.yaw_rad - s.manipulation.ready_pose.yaw_rad).abs() < 1e-12);
+                // The point the drawn ready pose looks at is the nominal target point
+                // carried by the object (and, for the drawer, by the drawn opening).
+                let mut expect = target0;
+                if name == "drawer" {
+                    expect.x_m += p.drawer_opening_m - s.task.drawer.initial_opening_m;
+                }
+                let seen = relative(&d.task.pose, &ahead(&ready));
+                assert!(
+                    (seen.x_m - expect.x_m).abs() < 1e-9,
+                    "{name} {seed}: {seen:?} {expect:?}"
+                );
+                assert!(
+                    (seen.y_m - expect.y_m).abs() < 1e-9,
+                    "{name} {seed}: {seen:?} {expect:?}"
+                );
+            }
         }
     }
 
