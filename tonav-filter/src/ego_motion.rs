@@ -44,7 +44,7 @@ pub(crate) fn interpolate_motion<T: RealField + Copy>(motion: &Isometry3<T>, s: 
 
 /// Checks a camera motion and returns it with an exactly renormalised rotation.
 #[inline(always)]
-fn validated_motion<T: RealField + Copy>(
+pub(crate) fn validated_motion<T: RealField + Copy>(
     motion: &CameraMotion<T>,
 ) -> Result<Isometry3<T>, FilterError> {
     let iso = &motion.current_from_previous;

@@ -1,8 +1,18 @@
 //! Fixed-capacity histories: control-rate ticks (odometry and filter snapshots) and the
 //! fused observations that [`DelayMode::Replay`](crate::DelayMode::Replay) re-fuses.
+//!
+//! The ring is generic over what a tick holds: the target estimator keeps full camera
+//! motions and filter snapshots ([`Tick`]), the face-normal filter only rotations
+//! ([`RotationTick`]).
 
-use nalgebra::{Isometry3, Matrix3, Point3, RealField};
+use nalgebra::{Isometry3, Matrix3, Point3, RealField, UnitQuaternion};
 use tonav_core::Timestamp;
+
+/// An entry of a [`Ring`]: anything with a time stamp.
+pub(crate) trait Stamped: Copy {
+    /// When.
+    fn stamp(&self) -> Timestamp;
+}
 
 use crate::gaussian::Gaussian;
 
@@ -21,6 +31,42 @@ pub(crate) struct Tick<T: RealField + Copy> {
     pub(crate) state: Option<Gaussian<T>>,
 }
 
+impl<T: RealField + Copy> Stamped for Tick<T> {
+    #[inline(always)]
+    fn stamp(&self) -> Timestamp {
+        self.stamp
+    }
+}
+
+/// One control-rate tick of the face-normal filter: only the camera's rotation matters
+/// for a direction.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct RotationTick<T: RealField + Copy> {
+    /// When.
+    pub(crate) stamp: Timestamp,
+    /// Camera rotation from the previous tick's frame to this one.
+    pub(crate) motion: UnitQuaternion<T>,
+    /// The anchor frame's orientation in this tick's camera frame (running product).
+    pub(crate) camera_from_anchor: UnitQuaternion<T>,
+}
+
+impl<T: RealField + Copy> RotationTick<T> {
+    pub(crate) fn new(stamp: Timestamp) -> Self {
+        Self {
+            stamp,
+            motion: UnitQuaternion::identity(),
+            camera_from_anchor: UnitQuaternion::identity(),
+        }
+    }
+}
+
+impl<T: RealField + Copy> Stamped for RotationTick<T> {
+    #[inline(always)]
+    fn stamp(&self) -> Timestamp {
+        self.stamp
+    }
+}
+
 impl<T: RealField + Copy> Tick<T> {
     pub(crate) fn new(stamp: Timestamp) -> Self {
         Self {
@@ -32,10 +78,13 @@ impl<T: RealField + Copy> Tick<T> {
     }
 }
 
+/// The target estimator's tick history.
+pub(crate) type TickRing<T, const N: usize> = Ring<Tick<T>, N>;
+
 /// A ring of the last `N` ticks, oldest first, stamps strictly increasing.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) struct TickRing<T: RealField + Copy, const N: usize> {
-    buf: [Tick<T>; N],
+pub(crate) struct Ring<E: Stamped, const N: usize> {
+    buf: [E; N],
     /// Physical index of the oldest tick.
     head: usize,
     /// Physical index of the newest tick.
@@ -43,9 +92,9 @@ pub(crate) struct TickRing<T: RealField + Copy, const N: usize> {
     len: usize,
 }
 
-impl<T: RealField + Copy, const N: usize> TickRing<T, N> {
+impl<E: Stamped, const N: usize> Ring<E, N> {
     /// A ring holding one tick.
-    pub(crate) fn new(first: Tick<T>) -> Self {
+    pub(crate) fn new(first: E) -> Self {
         let mut buf = [first; N];
         buf[0] = first;
         Self {
@@ -68,34 +117,34 @@ impl<T: RealField + Copy, const N: usize> TickRing<T, N> {
 
     /// The `i`-th tick, oldest first; `i < len()`.
     #[inline(always)]
-    pub(crate) fn get(&self, i: usize) -> &Tick<T> {
+    pub(crate) fn get(&self, i: usize) -> &E {
         &self.buf[self.physical(i)]
     }
 
     #[inline(always)]
-    pub(crate) fn get_mut(&mut self, i: usize) -> &mut Tick<T> {
+    pub(crate) fn get_mut(&mut self, i: usize) -> &mut E {
         let k = self.physical(i);
         &mut self.buf[k]
     }
 
     #[inline(always)]
-    pub(crate) fn newest(&self) -> &Tick<T> {
+    pub(crate) fn newest(&self) -> &E {
         &self.buf[self.tail]
     }
 
     #[inline(always)]
-    pub(crate) fn newest_mut(&mut self) -> &mut Tick<T> {
+    pub(crate) fn newest_mut(&mut self) -> &mut E {
         &mut self.buf[self.tail]
     }
 
     #[inline(always)]
-    pub(crate) fn oldest(&self) -> &Tick<T> {
+    pub(crate) fn oldest(&self) -> &E {
         self.get(0)
     }
 
     /// Appends, dropping the oldest tick when full.
     #[cfg(test)]
-    pub(crate) fn push(&mut self, tick: Tick<T>) {
+    pub(crate) fn push(&mut self, tick: E) {
         *self.push_slot() = tick;
     }
 
@@ -103,7 +152,7 @@ impl<T: RealField + Copy, const N: usize> TickRing<T, N> {
     /// moving a whole `Tick` when only some fields change); drops the oldest when full.
     /// The returned slot holds stale values.
     #[inline(always)]
-    pub(crate) fn push_slot(&mut self) -> &mut Tick<T> {
+    pub(crate) fn push_slot(&mut self) -> &mut E {
         let k = if self.len < N {
             let k = self.physical(self.len);
             self.len += 1;
@@ -123,20 +172,20 @@ impl<T: RealField + Copy, const N: usize> TickRing<T, N> {
     #[inline]
     pub(crate) fn last_at_or_before(&self, t: Timestamp) -> Option<usize> {
         let newest = self.len - 1;
-        let t_newest = self.newest().stamp;
+        let t_newest = self.newest().stamp();
         if t >= t_newest {
             return Some(newest);
         }
-        if t < self.oldest().stamp {
+        if t < self.oldest().stamp() {
             return None;
         }
         // Here len >= 2. Guess with the last interval, then verify.
-        let period = t_newest.as_nanos() - self.get(newest - 1).stamp.as_nanos();
+        let period = t_newest.as_nanos() - self.get(newest - 1).stamp().as_nanos();
         if period > 0 {
             let back = (t_newest.as_nanos() - t.as_nanos()).div_ceil(period);
             if let Some(guess) = newest.checked_sub(usize::try_from(back).unwrap_or(usize::MAX))
-                && self.get(guess).stamp <= t
-                && self.get(guess + 1).stamp > t
+                && self.get(guess).stamp() <= t
+                && self.get(guess + 1).stamp() > t
             {
                 return Some(guess);
             }
@@ -145,7 +194,7 @@ impl<T: RealField + Copy, const N: usize> TickRing<T, N> {
         let (mut lo, mut hi) = (0, self.len);
         while hi - lo > 1 {
             let mid = lo + (hi - lo) / 2;
-            if self.get(mid).stamp <= t {
+            if self.get(mid).stamp() <= t {
                 lo = mid;
             } else {
                 hi = mid;
