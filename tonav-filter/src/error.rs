@@ -90,4 +90,46 @@ pub enum FilterError {
         /// The minimum.
         min: usize,
     },
+    /// Fewer points than a fit needs.
+    #[error("{what} needs at least {min} points, got {got}")]
+    TooFewPoints {
+        /// Which fit.
+        what: &'static str,
+        /// The number of points given.
+        got: usize,
+        /// The minimum.
+        min: usize,
+    },
+    /// Points whose spread does not determine a plane seen from the camera: coincident
+    /// or collinear points (a small ratio of the second to the largest principal
+    /// spread), or a plane through the camera centre (seen edge-on).
+    #[error("degenerate geometry: {what} is {value}, must be at least {min}")]
+    DegenerateGeometry {
+        /// Which measure of the spread.
+        what: &'static str,
+        /// Its value (dimensionless).
+        value: f64,
+        /// The least value accepted.
+        min: f64,
+    },
+    /// A robust fit kept too small a fraction of the points as inliers.
+    #[error(
+        "only {inliers} of {points} points are inliers (at least a fraction {min_fraction} needed)"
+    )]
+    TooManyOutliers {
+        /// Points within the inlier threshold of the fitted model.
+        inliers: usize,
+        /// Points given.
+        points: usize,
+        /// The least inlier fraction accepted.
+        min_fraction: f64,
+    },
+    /// A direction that must be a unit vector is not (to a relative `1e-6`).
+    #[error("{what} has norm {norm}, expected 1")]
+    NotUnitVector {
+        /// Which direction.
+        what: &'static str,
+        /// Its norm.
+        norm: f64,
+    },
 }

@@ -89,6 +89,33 @@ pub fn chi_square_3_quantile(probability: f64) -> Result<f64, FilterError> {
     Ok(0.5 * (lo + hi))
 }
 
+/// Cumulative distribution function of the chi-square law with 2 degrees of freedom:
+/// `F(x) = 1 - exp(-x/2)`, `0` for `x <= 0` (the NIS law of a direction measured in a
+/// tangent plane, as [`FaceNormalKf`](crate::FaceNormalKf) fuses).
+#[must_use]
+pub fn chi_square_2_cdf(x: f64) -> f64 {
+    if x <= 0.0 || x.is_nan() {
+        return 0.0;
+    }
+    (-libm::expm1(-x / 2.0)).clamp(0.0, 1.0)
+}
+
+/// The `probability` quantile of the chi-square law with 2 degrees of freedom,
+/// `-2 ln(1 - probability)` (e.g. `0.95 -> 5.9915`, `0.999 -> 13.8155`).
+///
+/// # Errors
+/// [`FilterError::OutOfRange`] unless `0 < probability < 1` (and at most `1 - 1e-12`).
+pub fn chi_square_2_quantile(probability: f64) -> Result<f64, FilterError> {
+    if !(probability > 0.0 && probability <= 1.0 - 1e-12) {
+        return Err(FilterError::OutOfRange {
+            what: "gate probability",
+            value: probability,
+            bound: "in (0, 1 - 1e-12]",
+        });
+    }
+    Ok(-2.0 * libm::log1p(-probability))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -124,6 +151,22 @@ mod tests {
     fn invalid_probabilities_are_errors() {
         for p in [0.0, 1.0, -0.1, 1.5, f64::NAN] {
             assert!(chi_square_3_quantile(p).is_err(), "{p}");
+            assert!(chi_square_2_quantile(p).is_err(), "{p}");
+        }
+    }
+
+    #[test]
+    fn two_dof_quantiles_match_tables() {
+        // scipy.stats.chi2.ppf(p, 2).
+        for (p, x) in [
+            (0.5, 1.386_294_361_119_890_6),
+            (0.95, 5.991_464_547_107_979),
+            (0.99, 9.210_340_371_976_181),
+            (0.999, 13.815_510_557_964_274),
+        ] {
+            let q = chi_square_2_quantile(p).unwrap();
+            assert!((q - x).abs() < 1e-12 * x, "p = {p}: {q} vs {x}");
+            assert!((chi_square_2_cdf(q) - p).abs() < 1e-14);
         }
     }
 }

@@ -8,16 +8,23 @@
 mod config;
 mod ego_motion;
 mod error;
+pub mod face_normal;
 mod gating;
 mod gaussian;
 mod history;
 mod observation;
+pub mod plane_fit;
+mod unit_sphere;
 
 pub use config::{DelayMode, FilterConfig};
 pub use ego_motion::{EgoMotionKf, EstimatorSnapshot, Health};
 pub use error::FilterError;
-pub use gating::{GateOutcome, chi_square_3_cdf, chi_square_3_quantile};
+pub use face_normal::{FaceNormalConfig, FaceNormalHealth, FaceNormalKf, NormalObservation};
+pub use gating::{
+    GateOutcome, chi_square_2_cdf, chi_square_2_quantile, chi_square_3_cdf, chi_square_3_quantile,
+};
 pub use observation::PointObservation;
+pub use plane_fit::{PlaneFit, PlaneFitConfig, PlaneFitter, RobustLoss};
 
 /// The shared vocabulary this crate builds on.
 pub use tonav_core as core_types;
