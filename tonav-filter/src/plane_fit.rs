@@ -77,7 +77,10 @@ use crate::{FilterError, to_f64};
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum RobustLoss<T> {
     /// Huber's loss: quadratic within `k σ`, linear beyond; weights
-    /// `min(1, k σ / |r|)`. Every point keeps some pull. `k = 1.345` gives 95%
+    /// `min(1, k σ / |r|)`. Every point keeps some pull, growing with its distance in
+    /// the scatter (`w r² = k σ |r|`): with gross one-sided outliers (background behind
+    /// the face) it tilts the normal by several hundredths of a radian at 5-10%
+    /// outliers, so it suits mild, symmetric contamination only. `k = 1.345` gives 95%
     /// efficiency on Gaussian residuals.
     Huber {
         /// The corner, in units of `σ` (> 0).
