@@ -18,7 +18,10 @@ use nalgebra::{
     Translation3, U3, U6, UnitQuaternion, Vector3, Vector6,
 };
 use tonav_filter::core_types::{CameraMotion, TimeDelta, Timestamp};
-use tonav_filter::{DelayMode, EgoMotionKf, FilterConfig, PointObservation};
+use tonav_filter::{
+    DelayMode, EgoMotionKf, FaceNormalConfig, FaceNormalKf, FilterConfig, NormalObservation,
+    PlaneFitConfig, PlaneFitter, PointObservation,
+};
 
 const DT_NS: i64 = 5_000_000;
 const DT: f64 = 0.005;
@@ -439,6 +442,207 @@ fn ratio_table(steps: usize) {
     }
 }
 
+/// 256 points of a face 1.2 m ahead turned 0.3 rad, 2 mm depth noise along the rays,
+/// the given fraction of them on a background 0.2-0.8 m behind.
+fn face_points(outlier_every: usize) -> Vec<Point3<f64>> {
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut uniform = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    (0..256)
+        .map(|i| {
+            let (a, b) = (uniform() - 0.5, uniform() - 0.5);
+            let p = Vector3::new(
+                0.3 * a * 0.3f64.cos(),
+                0.2 * b,
+                1.2 + 0.3 * a * 0.3f64.sin(),
+            );
+            let ray = p / p.norm();
+            let noise = (uniform() + uniform() + uniform() + uniform() - 2.0) * 1.732 * 0.002;
+            let mut q = p + ray * noise;
+            if outlier_every > 0 && i % outlier_every == 0 {
+                q += ray * (0.2 + 0.6 * uniform());
+            }
+            Point3::from(q)
+        })
+        .collect()
+}
+
+/// The in-process baseline of the fit: one least-squares (PCA) plane, centroid and
+/// scatter in two passes and nalgebra's 3x3 symmetric eigen-decomposition.
+fn least_squares_normal(points: &[Point3<f64>]) -> Vector3<f64> {
+    let c = points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / points.len() as f64;
+    let mut s = Matrix3::zeros();
+    for p in points {
+        let d = p.coords - c;
+        s += d * d.transpose();
+    }
+    let e = nalgebra::SymmetricEigen::new(s);
+    e.eigenvectors.column(e.eigenvalues.imin()).into_owned()
+}
+
+/// `FaceNormalKf` at 200 Hz with a yawing camera, one normal per tick captured 10
+/// ticks (50 ms) earlier.
+struct NormalStepper {
+    kf: FaceNormalKf<f64, 64>,
+    now: Timestamp,
+    n: u32,
+    step: CameraMotion<f64>,
+}
+
+impl NormalStepper {
+    fn new() -> Self {
+        let now = Timestamp::from_millis(1_000).unwrap();
+        let mut me = Self {
+            kf: FaceNormalKf::with_capacity(FaceNormalConfig::default(), now).unwrap(),
+            now,
+            n: 0,
+            step: CameraMotion {
+                current_from_previous: Isometry3::from_parts(
+                    Translation3::new(0.0, 0.0, -0.001),
+                    UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.002, 0.0)),
+                ),
+            },
+        };
+        for _ in 0..80 {
+            me.step();
+        }
+        me
+    }
+
+    fn normal_at(n: u32) -> nalgebra::Unit<Vector3<f64>> {
+        // The face normal in the camera frame of tick `n` (yaw 0.002 rad per tick).
+        let yaw = -0.2 + 0.002 * f64::from(n % 200);
+        UnitQuaternion::from_scaled_axis(Vector3::y() * yaw)
+            * nalgebra::Unit::new_unchecked(-Vector3::z())
+    }
+
+    fn step(&mut self) {
+        self.n += 1;
+        if self.n.is_multiple_of(200) {
+            // Keep the scenario bounded: restart the filter's view.
+            self.kf.clear();
+        }
+        self.now = self.now.checked_add(TimeDelta::from_nanos(DT_NS)).unwrap();
+        self.kf.predict(self.now, black_box(&self.step)).unwrap();
+        let capture = self
+            .now
+            .checked_sub(TimeDelta::from_nanos(10 * DT_NS))
+            .unwrap();
+        let obs = NormalObservation::isotropic(capture, Self::normal_at(self.n), 0.02).unwrap();
+        let _ = black_box(self.kf.update(black_box(&obs)));
+    }
+}
+
+fn bench_face_normal(c: &mut Criterion) {
+    let fitter = PlaneFitter::new(PlaneFitConfig::default()).unwrap();
+    let mut group = c.benchmark_group("face_normal");
+    for (name, every) in [
+        ("fit 256 points, no outliers", 0),
+        ("fit 256 points, 1/7 outliers", 7),
+    ] {
+        let template = face_points(every);
+        let mut buf = template.clone();
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                buf.copy_from_slice(&template);
+                black_box(fitter.fit(black_box(&mut buf)).unwrap())
+            })
+        });
+    }
+    let template = face_points(0);
+    group.bench_function("baseline: least-squares PCA plane, 256 points", |b| {
+        b.iter(|| black_box(least_squares_normal(black_box(&template))))
+    });
+    let mut stepper = NormalStepper::new();
+    group.bench_function("FaceNormalKf predict + 50 ms delayed update", |b| {
+        b.iter(|| stepper.step())
+    });
+    group.finish();
+}
+
+/// Median ns over 7 interleaved repetitions: the fit against its least-squares baseline,
+/// the normal filter's step against the position filter's (`Exact`, ego-motion, 50 ms).
+fn face_normal_table(reps: usize) {
+    let fitter = PlaneFitter::new(PlaneFitConfig::default()).unwrap();
+    let clean = face_points(0);
+    let dirty = face_points(7);
+    let mut buf = clean.clone();
+    let mut normal = NormalStepper::new();
+    let mut position = Ours::<f64, 128>::new(DelayMode::Exact, 10, true);
+    let track = track_cache();
+    let mut samples = [vec![], vec![], vec![], vec![], vec![]];
+    for _ in 0..7 {
+        let t = Instant::now();
+        for _ in 0..reps {
+            black_box(least_squares_normal(black_box(&clean)));
+        }
+        samples[0].push(t.elapsed().as_nanos() as f64 / reps as f64);
+        for (k, template) in [(1, &clean), (2, &dirty)] {
+            let t = Instant::now();
+            for _ in 0..reps {
+                buf.copy_from_slice(template);
+                black_box(fitter.fit(black_box(&mut buf)).unwrap());
+            }
+            samples[k].push(t.elapsed().as_nanos() as f64 / reps as f64);
+        }
+        let t = Instant::now();
+        for _ in 0..reps * 20 {
+            normal.step();
+        }
+        samples[3].push(t.elapsed().as_nanos() as f64 / (reps * 20) as f64);
+        let t = Instant::now();
+        for _ in 0..reps * 20 {
+            position.step_with(track);
+        }
+        samples[4].push(t.elapsed().as_nanos() as f64 / (reps * 20) as f64);
+    }
+    let m: Vec<f64> = samples
+        .iter_mut()
+        .map(|s| {
+            s.sort_by(f64::total_cmp);
+            s[s.len() / 2]
+        })
+        .collect();
+    println!("\nface normal, ns (median of 7 interleaved repetitions)");
+    println!(
+        "{:<58} {:>10.1}",
+        "least-squares PCA plane, 256 points (baseline)", m[0]
+    );
+    println!(
+        "{:<58} {:>10.1}  ({:.1}x baseline)",
+        "robust fit, 256 points, no outliers",
+        m[1],
+        m[1] / m[0]
+    );
+    println!(
+        "{:<58} {:>10.1}  ({:.1}x baseline)",
+        "robust fit, 256 points, 1/7 outliers",
+        m[2],
+        m[2] / m[0]
+    );
+    println!(
+        "{:<58} {:>10.1}",
+        "FaceNormalKf predict + 50 ms delayed update", m[3]
+    );
+    println!(
+        "{:<58} {:>10.1}",
+        "EgoMotionKf Exact predict + update, ego-motion, 50 ms", m[4]
+    );
+}
+
+criterion_group! {
+    name = face_normal_benches;
+    config = Criterion::default()
+        .sample_size(30)
+        .warm_up_time(std::time::Duration::from_millis(500))
+        .measurement_time(std::time::Duration::from_secs(2));
+    targets = bench_face_normal
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default()
@@ -469,12 +673,19 @@ fn main() {
         }
         return;
     }
+    if args.iter().any(|a| a == "--face-normal-only") {
+        // The interleaved table alone (criterion's own pass: `-- face_normal`).
+        face_normal_table(2_000);
+        return;
+    }
     let quick = args.iter().any(|a| a == "--ratios-only");
     if !quick {
         benches();
+        face_normal_benches();
         criterion::Criterion::default()
             .configure_from_args()
             .final_summary();
     }
     ratio_table(100_000);
+    face_normal_table(2_000);
 }

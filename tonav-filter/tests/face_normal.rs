@@ -3,7 +3,12 @@
 //! ego-motion with delayed measurements, equality with fusing at the capture time,
 //! a symmetric positive-definite covariance, errors that change nothing).
 
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::needless_range_loop
+)]
 
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use proptest::prelude::*;
