@@ -1,7 +1,7 @@
 //! `tonav eval`: a manipulation source evaluated in closed loop over seeds
 //! ([`tonav::mission::evaluation`]).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
 use clap::{Arg, ArgAction, ArgMatches, Command};
@@ -9,7 +9,8 @@ use tonav::mission::MissionError;
 use tonav::mission::evaluation::{
     EVAL_FIRST_SEED, EvalOptions, EvalReport, EvalStart, evaluate, format_eval_table,
 };
-use tonav::mission::sim::run_scenario_with;
+use tonav::mission::sim::{run_scenario_with, task_name};
+use tonav::sim::Scenario;
 
 use super::{check_output_file, load_config, policy, scenarios};
 
@@ -96,8 +97,11 @@ pub(crate) fn run(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, Missio
         },
     };
     let tasks = scenarios(m)?;
-    // Loaded and checked against every scenario's camera before anything runs.
+    // Loaded and checked against every scenario's camera and task before anything runs.
     let mut policy = policy::load(m, &tasks)?;
+    if let Some(dir) = m.get_one::<String>("policy") {
+        check_task(Path::new(dir), &tasks, quiet)?;
+    }
     let mut reports: Vec<EvalReport> = Vec::new();
     for nominal in &tasks {
         let report = evaluate(
@@ -138,4 +142,50 @@ pub(crate) fn run(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, Missio
         println!("evaluation written to {path}");
     }
     Ok(!reports.iter().any(|r| r.interrupted))
+}
+
+/// Refuses a checkpoint trained on another task's demonstrations, where that can be told:
+/// `lerobot-train` writes `train_config.json` beside the weights, naming the dataset's
+/// root, and a `tonav teleop --record` dataset names its task in `meta/info.json`
+/// ([`tonav::teleop::sim::TASK_KEY`]). Says so when it cannot be told (the dataset moved,
+/// or was recorded before the key existed).
+fn check_task(dir: &Path, tasks: &[Scenario], quiet: bool) -> Result<(), MissionError> {
+    let read = |path: &Path| -> Option<serde_json::Value> {
+        serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
+    };
+    let root = read(&dir.join("train_config.json")).and_then(|c| {
+        c.pointer("/dataset/root")
+            .and_then(serde_json::Value::as_str)
+            .map(PathBuf::from)
+    });
+    let trained = root.as_ref().and_then(|r| {
+        read(&r.join("meta/info.json")).and_then(|i| {
+            i.get(tonav::teleop::sim::TASK_KEY)
+                .and_then(serde_json::Value::as_str)
+                .map(str::to_owned)
+        })
+    });
+    let Some(trained) = trained else {
+        if !quiet {
+            println!(
+                "policy: its training task is not known (no train_config.json naming a dataset \
+                 with `{}`): not checked",
+                tonav::teleop::sim::TASK_KEY
+            );
+        }
+        return Ok(());
+    };
+    for s in tasks {
+        let task = task_name(s.task.kind);
+        if task != trained {
+            return Err(MissionError::config(
+                "--policy",
+                format!(
+                    "the checkpoint was trained on `{trained}` demonstrations ({}), not on `{task}`",
+                    root.as_deref().unwrap_or(dir).display()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }

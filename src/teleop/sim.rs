@@ -450,7 +450,11 @@ fn prepare<'a>(
                     .and_then(|s| s.camera())
                     .map(|c| tonav_hw::RgbdCamera::intrinsics(&c).size())
                     .map_err(sim_err)?;
-                let spec = DatasetSpec::piper_arm(config.record_rate_hz, Some((w, h)));
+                let mut spec = DatasetSpec::piper_arm(config.record_rate_hz, Some((w, h)));
+                spec.extra.insert(
+                    TASK_KEY.to_owned(),
+                    crate::mission::sim::task_name(scenario.task.kind).into(),
+                );
                 let root = dir.join(name);
                 Some((open_recording(&root, spec, cmd.position_only, out)?, root))
             }
@@ -564,6 +568,11 @@ fn run_randomized(
     }
     Ok(())
 }
+
+/// The `meta/info.json` key under which a `tonav teleop --record` dataset names its task
+/// (`drawer`, `lamp`, `toilet-lid`), so that `tonav eval` can refuse a checkpoint trained
+/// on another task's demonstrations. Datasets recorded before it existed lack it.
+pub const TASK_KEY: &str = "tonav_task";
 
 /// The `meta/info.json` key under which a `tonav teleop --record` dataset notes how its
 /// demonstrations were teleoperated: [`COUPLED`] or [`POSITION_ONLY`].

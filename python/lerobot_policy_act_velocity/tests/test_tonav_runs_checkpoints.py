@@ -161,3 +161,48 @@ def test_act_velocity_checkpoint_runs_in_tonav_sim_with_its_head(trained_velocit
     source = report["manipulation_source"]
     assert source["kind"] == "policy" and source["velocity_source"] == "head"
     check_rejections(proc, report)
+
+
+def run_eval(checkpoint: Path, tmp_path: Path, task: str, *extra: str) -> subprocess.CompletedProcess:
+    cmd = [
+        str(binary("TONAV_BIN", DEFAULT_BIN)),
+        "eval",
+        "--task",
+        task,
+        "--policy",
+        str(checkpoint),
+        "--policy-latency-ms",
+        "100",
+        *extra,
+    ]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+
+
+def test_tonav_eval_runs_a_trained_checkpoint_over_seeds(trained_velocity_run, tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    proc = run_eval(trained_velocity_run.checkpoint, tmp_path, "drawer", "--seeds", "2", "--json", str(out))
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr
+    (report,) = json.loads(out.read_text())
+    assert report["schema"] == "tonav-eval/1" and report["task"] == "drawer"
+    assert report["start"] == "ready_pose" and not report["interrupted"]
+    assert [r["seed"] for r in report["rows"]] == [1000000, 1000001]
+    assert report["source"]["kind"] == "policy" and report["source"]["velocity_source"] == "head"
+    assert report["source"]["latency"] == {"mode": "fixed", "latency_s": 0.1}
+    s = report["summary"]
+    assert s["runs"] == 2 and s["successes"] == sum(r["success"] for r in report["rows"])
+    assert s["chunks_submitted"] == sum(r["chunks_submitted"] for r in report["rows"]) > 0
+    assert "success " in proc.stdout and "seed" in proc.stdout
+    with capsys.disabled():
+        print(f"\n[act_velocity, 200 steps] tonav eval, 2 seeds: {s['successes']}/2, jerk {s['mean_rms_jerk_rad_s3']:.2f}")
+
+
+def test_tonav_eval_refuses_a_checkpoint_of_another_task(trained_velocity_run, tmp_path):
+    proc = run_eval(trained_velocity_run.checkpoint, tmp_path, "lamp", "--seeds", "1")
+    assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr
+    assert "trained on `drawer` demonstrations" in proc.stderr and "not on `lamp`" in proc.stderr, proc.stderr
+
+
+def test_tonav_eval_refuses_a_directory_that_is_no_checkpoint(tmp_path):
+    proc = run_eval(tmp_path, tmp_path, "drawer", "--seeds", "1")
+    assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr
+    assert "error: " in proc.stderr and str(tmp_path) in proc.stderr, proc.stderr

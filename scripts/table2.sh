@@ -1,0 +1,121 @@
+#!/usr/bin/env bash
+# Issue 16's Table II in simulation, from scratch: record -> train -> evaluate.
+#
+#   bash scripts/table2.sh [OUT]        (from the repository root; OUT default outputs/table2)
+#
+# Per task, randomised scripted-expert demonstrations are recorded in both modes
+# (velocity-coupled and --position-only), four policies are trained with the stock
+# `lerobot-train` (ACT, LeRobot's own; act_velocity, this repository's plugin; each on
+# each mode) and each is evaluated with `tonav eval` over SEEDS seeds from the
+# randomised ready-pose distribution. Every step is seeded: recordings use episode
+# seeds 0..EPISODES-1, training --seed=1000, evaluation seeds from 1000000.
+#
+# Settings (environment):
+#   TASKS     tasks to run (default "drawer lamp toilet-lid")
+#   VARIANTS  any of act_velocity:coupled act:coupled act_velocity:position_only
+#             act:position_only (default: all four)
+#   EPISODES  demonstrations per task and mode (default 40)
+#   STEPS     training steps per policy (default 2000)
+#   BATCH     batch size (default 8)
+#   LR        learning rate, transformer and backbone (default 5e-4)
+#   SEEDS     evaluation seeds per policy (default 20)
+#   LATENCY_MS  the inference latency charged per chunk in simulated time (default 40)
+#   DEVICE    cpu or cuda (default cpu)
+#   TONAV_VENV  the Python 3.12 venv with lerobot 0.6.1 and the plugin (default
+#             python/.venv, as python/test.sh makes it)
+#   TONAV_BIN the tonav binary, built with --features act (default: built here, release)
+#
+# Model size (all four policies): dim_model 64, 4 heads, feed-forward 256, 2 encoder
+# layers, 1 decoder layer, latent 16, a ResNet-18 backbone from random weights, chunk 30,
+# on the dataset's 160x120 images. Outputs: OUT/<task>/demos-<mode>/ (datasets),
+# OUT/<task>/<policy>-<mode>/ (training runs), OUT/<task>/<policy>-<mode>.eval.json, and
+# OUT/table2.csv, one row per (task, policy, mode). Existing datasets and finished
+# training runs are reused, so an interrupted run resumes where it stopped.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+OUT="${1:-outputs/table2}"
+TASKS="${TASKS:-drawer lamp toilet-lid}"
+VARIANTS="${VARIANTS:-act_velocity:coupled act:coupled act_velocity:position_only act:position_only}"
+EPISODES="${EPISODES:-40}"
+STEPS="${STEPS:-2000}"
+BATCH="${BATCH:-8}"
+LR="${LR:-5e-4}"
+SEEDS="${SEEDS:-20}"
+LATENCY_MS="${LATENCY_MS:-40}"
+DEVICE="${DEVICE:-cpu}"
+VENV="${TONAV_VENV:-python/.venv}"
+if [ -z "${TONAV_BIN:-}" ]; then
+    cargo build --release --features act --example tonav
+    TONAV_BIN=target/release/examples/tonav
+fi
+[ -x "$VENV/bin/lerobot-train" ] || {
+    echo "table2.sh: $VENV/bin/lerobot-train not found: run 'bash python/test.sh' once (it makes the venv) or set TONAV_VENV" >&2
+    exit 1
+}
+export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1 TOKENIZERS_PARALLELISM=false
+mkdir -p "$OUT"
+CSV="$OUT/table2.csv"
+echo "task,policy,demonstrations,episodes,steps,seeds,success,successes,contact_losses,mean_rms_jerk_rad_s3,mean_tracking_rms_rad,chunks_rejected,chunks_submitted,train_s,eval_s" >"$CSV"
+
+for task in $TASKS; do
+    for mode in coupled position_only; do
+        case " $VARIANTS " in *":$mode "*) ;; *) continue ;; esac
+        demos="$OUT/$task/demos-$mode"
+        have=0
+        if [ -f "$demos/$task/meta/info.json" ]; then
+            have="$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["total_episodes"])' "$demos/$task/meta/info.json")"
+        fi
+        if [ "$have" -lt "$EPISODES" ]; then
+            echo "== $task: recording $((EPISODES - have)) $mode demonstrations into $demos"
+            flag=()
+            [ "$mode" = position_only ] && flag=(--position-only)
+            "$TONAV_BIN" teleop --master sim --follower sim --task "$task" --randomize \
+                --record "$demos" --episodes "$((EPISODES - have))" "${flag[@]}" | tail -n 3
+        fi
+    done
+    for variant in $VARIANTS; do
+        policy="${variant%%:*}"
+        mode="${variant##*:}"
+        run="$OUT/$task/$policy-$mode"
+        ckpt="$run/checkpoints/last/pretrained_model"
+        train_s=0
+        if [ ! -f "$ckpt/model.safetensors" ]; then
+            rm -rf "$run"
+            echo "== $task: training $policy on $mode demonstrations ($STEPS steps)"
+            start=$(date +%s)
+            type_args=(--policy.type="$policy")
+            [ "$policy" = act ] && type_args+=(--policy.pretrained_backbone_weights=null --policy.chunk_size=30 --policy.n_action_steps=30)
+            "$VENV/bin/lerobot-train" "${type_args[@]}" \
+                --dataset.repo_id="local/$task-$mode" --dataset.root="$OUT/$task/demos-$mode/$task" \
+                --policy.device="$DEVICE" --policy.push_to_hub=false --wandb.enable=false \
+                --policy.dim_model=64 --policy.n_heads=4 --policy.dim_feedforward=256 \
+                --policy.n_encoder_layers=2 --policy.n_decoder_layers=1 --policy.latent_dim=16 \
+                --policy.optimizer_lr="$LR" --policy.optimizer_lr_backbone="$LR" \
+                --batch_size="$BATCH" --steps="$STEPS" --save_freq="$STEPS" --log_freq=100 \
+                --num_workers=0 --seed=1000 --output_dir="$run" 2>&1 | grep -E "step:|Error|error" || true
+            [ -f "$ckpt/model.safetensors" ] || { echo "table2.sh: training $run failed" >&2; exit 1; }
+            train_s=$(($(date +%s) - start))
+            echo "$train_s" >"$run/train_seconds"
+        else
+            train_s="$(cat "$run/train_seconds" 2>/dev/null || echo 0)"
+        fi
+        echo "== $task: evaluating $policy ($mode) over $SEEDS seeds"
+        start=$(date +%s)
+        "$TONAV_BIN" eval --task "$task" --policy "$ckpt" --seeds "$SEEDS" \
+            --policy-latency-ms "$LATENCY_MS" --quiet --json "$OUT/$task/$policy-$mode.eval.json" | tail -n 2
+        eval_s=$(($(date +%s) - start))
+        python3 - "$OUT/$task/$policy-$mode.eval.json" "$task" "$policy" "$mode" "$EPISODES" "$STEPS" "$train_s" "$eval_s" >>"$CSV" <<'PY'
+import json, sys
+path, task, policy, mode, episodes, steps, train_s, eval_s = sys.argv[1:]
+(r,) = json.load(open(path))
+s = r["summary"]
+print(f"{task},{policy},{mode},{episodes},{steps},{s['runs']},{s['success_rate']:.2f},{s['successes']},"
+      f"{s['contact_losses']},{s['mean_rms_jerk_rad_s3']:.3f},{s['mean_tracking_rms_rad']:.4f},"
+      f"{s['chunks_rejected']},{s['chunks_submitted']},{train_s},{eval_s}")
+PY
+    done
+done
+echo "table2.sh: results in $CSV"
+column -s, -t "$CSV"
