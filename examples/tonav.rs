@@ -159,6 +159,70 @@ fn cli() -> Command {
         )
         .subcommand(teleop_cli())
         .subcommand(eval::cli())
+        .subcommand(
+            Command::new("plot-joints")
+                .about("Plots joints 1-3 of `tonav eval --trace` CSVs against each other (Fig. 8)")
+                .arg(Arg::new("out").long("out").value_name("PNG").required(true))
+                .arg(Arg::new("title").long("title").default_value("joints 1-3"))
+                .arg(
+                    Arg::new("series")
+                        .value_name("LABEL=CSV")
+                        .num_args(1..)
+                        .required(true)
+                        .help("A label and a trace file, e.g. ACT=trace/drawer_seed1000000.csv"),
+                ),
+        )
+}
+
+/// `tonav plot-joints`: each series' measured joints 1-3, its time from its first sample.
+fn plot_joints_cmd(m: &ArgMatches) -> Result<bool, MissionError> {
+    let out = PathBuf::from(
+        m.get_one::<String>("out")
+            .map_or("joints.png", String::as_str),
+    );
+    check_output_file(&out)?;
+    let mut series = Vec::new();
+    for arg in m.get_many::<String>("series").into_iter().flatten() {
+        let (label, file) = arg.split_once('=').ok_or_else(|| {
+            MissionError::config("plot-joints", format!("`{arg}`: expected LABEL=CSV"))
+        })?;
+        let io = |message: String| MissionError::Io {
+            path: file.to_owned(),
+            message,
+        };
+        let text = std::fs::read_to_string(file).map_err(|e| io(e.to_string()))?;
+        let mut points = Vec::new();
+        for (n, row) in text.lines().enumerate().skip(1) {
+            let v: Vec<f64> = row
+                .split(',')
+                .map(str::parse)
+                .collect::<Result<_, _>>()
+                .map_err(|e| io(format!("line {}: {e}", n + 1)))?;
+            if v.len() < 4 {
+                return Err(io(format!(
+                    "line {}: {} values, expected 13",
+                    n + 1,
+                    v.len()
+                )));
+            }
+            points.push((v[0], [v[1], v[2], v[3]]));
+        }
+        let Some(&(t0, _)) = points.first() else {
+            return Err(io("no samples".into()));
+        };
+        for p in &mut points {
+            p.0 -= t0;
+        }
+        series.push((label.to_owned(), points));
+    }
+    let font = plot::init_font();
+    let title = m.get_one::<String>("title").map_or("", String::as_str);
+    plot::joints_comparison(&series, title, &out, font).map_err(|e| MissionError::Io {
+        path: out.display().to_string(),
+        message: e.to_string(),
+    })?;
+    println!("plot written to {}", out.display());
+    Ok(true)
 }
 
 /// A number that is finite and > 0 (durations, rates).
@@ -623,6 +687,7 @@ fn main() -> ExitCode {
         Some(("config", m)) => config_cmd(m),
         Some(("teleop", m)) => teleop_cmd(m, &interrupt),
         Some(("eval", m)) => eval::run(m, &interrupt),
+        Some(("plot-joints", m)) => plot_joints_cmd(m),
         _ => Ok(false),
     };
     match result {

@@ -28,8 +28,9 @@
 # Model size (all four policies): dim_model 64, 4 heads, feed-forward 256, 2 encoder
 # layers, 1 decoder layer, latent 16, a ResNet-18 backbone from random weights, chunk 30,
 # on the dataset's 160x120 images. Outputs: OUT/<task>/demos-<mode>/ (datasets),
-# OUT/<task>/<policy>-<mode>/ (training runs), OUT/<task>/<policy>-<mode>.eval.json, and
-# OUT/table2.csv, one row per (task, policy, mode). Existing datasets and finished
+# OUT/<task>/<policy>-<mode>/ (training runs), OUT/<task>/<policy>-<mode>.eval.json,
+# OUT/<task>/trace-<policy>-<mode>/ (joint traces), OUT/table2.csv (one row per task,
+# policy and mode) and OUT/fig8_drawer_joints.png. Existing datasets and finished
 # training runs are reused, so an interrupted run resumes where it stopped.
 set -euo pipefail
 
@@ -104,7 +105,8 @@ for task in $TASKS; do
         echo "== $task: evaluating $policy ($mode) over $SEEDS seeds"
         start=$(date +%s)
         "$TONAV_BIN" eval --task "$task" --policy "$ckpt" --seeds "$SEEDS" \
-            --policy-latency-ms "$LATENCY_MS" --quiet --json "$OUT/$task/$policy-$mode.eval.json" | tail -n 2
+            --policy-latency-ms "$LATENCY_MS" --quiet --json "$OUT/$task/$policy-$mode.eval.json" \
+            --trace "$OUT/$task/trace-$policy-$mode" | tail -n 2
         eval_s=$(($(date +%s) - start))
         python3 - "$OUT/$task/$policy-$mode.eval.json" "$task" "$policy" "$mode" "$EPISODES" "$STEPS" "$train_s" "$eval_s" >>"$CSV" <<'PY'
 import json, sys
@@ -117,5 +119,14 @@ print(f"{task},{policy},{mode},{episodes},{steps},{s['runs']},{s['success_rate']
 PY
     done
 done
+# Fig. 8: joints 1-3 of ACT vs the action-velocity policy (velocity-coupled
+# demonstrations) on the drawer, first evaluation seed.
+fig8_act="$OUT/drawer/trace-act-coupled/drawer_seed1000000.csv"
+fig8_av="$OUT/drawer/trace-act_velocity-coupled/drawer_seed1000000.csv"
+if [ -f "$fig8_act" ] && [ -f "$fig8_av" ]; then
+    "$TONAV_BIN" plot-joints --out "$OUT/fig8_drawer_joints.png" \
+        --title "drawer, seed 1000000: ACT vs action-velocity (coupled demonstrations)" \
+        "ACT=$fig8_act" "action-velocity=$fig8_av"
+fi
 echo "table2.sh: results in $CSV"
 column -s, -t "$CSV"

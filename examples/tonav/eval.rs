@@ -9,10 +9,10 @@ use tonav::mission::MissionError;
 use tonav::mission::evaluation::{
     EVAL_FIRST_SEED, EvalOptions, EvalReport, EvalStart, evaluate, format_eval_table,
 };
-use tonav::mission::sim::{run_scenario_with, task_name};
+use tonav::mission::sim::{SimRun, SimRunOptions, run_scenario_with, task_name};
 use tonav::sim::Scenario;
 
-use super::{check_output_file, load_config, policy, scenarios};
+use super::{check_output_dir, check_output_file, load_config, policy, scenarios};
 
 pub(crate) fn cli() -> Command {
     Command::new("eval")
@@ -68,6 +68,12 @@ pub(crate) fn cli() -> Command {
                 .help("Run the whole mission in the drawn world instead of starting at the drawn ready pose"),
         )
         .arg(Arg::new("json").long("json").value_name("FILE"))
+        .arg(
+            Arg::new("trace")
+                .long("trace")
+                .value_name("DIR")
+                .help("Write each run's manipulation joints to DIR/<task>_seed<N>.csv (t_s, q1..q6, q_ref1..q6; for `tonav plot-joints`)"),
+        )
         .arg(Arg::new("config").long("config").value_name("FILE"))
         .arg(
             Arg::new("quiet")
@@ -82,6 +88,10 @@ pub(crate) fn run(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, Missio
     let config = load_config(m)?;
     if let Some(path) = m.get_one::<String>("json") {
         check_output_file(Path::new(path))?;
+    }
+    let trace_dir = m.get_one::<String>("trace").map(PathBuf::from);
+    if let Some(dir) = &trace_dir {
+        check_output_dir(dir)?;
     }
     let quiet = m.get_flag("quiet");
     let options = EvalOptions {
@@ -109,14 +119,22 @@ pub(crate) fn run(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, Missio
             &options,
             &mut |scenario, sim_options| {
                 let source = policy::prepare(policy.as_mut(), scenario)?;
-                run_scenario_with(
+                let options = SimRunOptions {
+                    record_trace: trace_dir.is_some(),
+                    ..sim_options.clone()
+                };
+                let run = run_scenario_with(
                     scenario,
                     &config,
-                    sim_options,
+                    &options,
                     source,
                     &mut |_, _| {},
                     interrupt,
-                )
+                )?;
+                if let Some(dir) = &trace_dir {
+                    write_joint_trace(&run, dir)?;
+                }
+                Ok(run)
             },
             &mut |line| {
                 if !quiet {
@@ -188,4 +206,26 @@ fn check_task(dir: &Path, tasks: &[Scenario], quiet: bool) -> Result<(), Mission
         }
     }
     Ok(())
+}
+
+/// Writes the manipulation's joints of `run` to `dir/<task>_seed<N>.csv`.
+fn write_joint_trace(run: &SimRun, dir: &Path) -> Result<(), MissionError> {
+    use std::fmt::Write as _;
+    let path = dir.join(format!("{}_seed{}.csv", run.report.task, run.scenario.seed));
+    let mut text =
+        String::from("t_s,q1,q2,q3,q4,q5,q6,q_ref1,q_ref2,q_ref3,q_ref4,q_ref5,q_ref6\n");
+    for t in &run.trace {
+        let (Some(q), Some(r)) = (t.record.q_rad, t.record.q_ref_rad) else {
+            continue;
+        };
+        let _ = write!(text, "{}", t.record.t_s);
+        for v in q.iter().chain(r.iter()) {
+            let _ = write!(text, ",{v}");
+        }
+        text.push('\n');
+    }
+    std::fs::write(&path, text).map_err(|e| MissionError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })
 }

@@ -378,3 +378,57 @@ fn joints_plot(run: &SimRun, file: &Path, text: bool) -> PlotResult {
     root.present()?;
     Ok(())
 }
+
+/// One labelled joint trajectory for [`joints_comparison`]: `(t_s, [q1, q2, q3])`.
+pub(crate) type JointSeries = (String, Vec<(f64, [f64; 3])>);
+
+/// Joints 1-3 of several runs over time, one colour per run (the paper's Fig. 8).
+pub(crate) fn joints_comparison(
+    series: &[JointSeries],
+    title: &str,
+    file: &Path,
+    text: bool,
+) -> PlotResult {
+    const COLOURS: [RGBColor; 4] = [RED, BLUE, RGBColor(0, 140, 0), RGBColor(200, 120, 0)];
+    let root = BitMapBackend::new(file, (900, 800)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (t0, t1) = range(series.iter().flat_map(|(_, s)| s.iter().map(|p| p.0)));
+    for (j, panel) in root.split_evenly((3, 1)).iter().enumerate() {
+        let (lo, hi) = range(
+            series
+                .iter()
+                .flat_map(|(_, s)| s.iter().map(move |p| p.1[j])),
+        );
+        let mut b = ChartBuilder::on(panel);
+        b.margin(10);
+        if text {
+            if j == 0 {
+                b.caption(title, ("sans-serif", 18));
+            }
+            b.x_label_area_size(25).y_label_area_size(50);
+        }
+        let mut chart = b.build_cartesian_2d(t0..t1, lo..hi)?;
+        let mut mesh = chart.configure_mesh();
+        if text {
+            mesh.y_desc(format!("q{} (rad)", j + 1)).x_desc("t (s)");
+        } else {
+            mesh.x_labels(0).y_labels(0);
+        }
+        mesh.draw()?;
+        for (i, (label, points)) in series.iter().enumerate() {
+            let colour = COLOURS[i % COLOURS.len()];
+            let p = points.iter().map(|(t, q)| (*t, q[j])).collect();
+            line(
+                &mut chart,
+                p,
+                colour,
+                (text && j == 0).then_some(label.as_str()),
+            )?;
+        }
+        if text && j == 0 {
+            legend_box(&mut chart)?;
+        }
+    }
+    root.present()?;
+    Ok(())
+}
