@@ -81,6 +81,7 @@ use crate::{
     ego_motion::{interpolate_motion, validated_motion},
     gating::chi_square_2_quantile,
     history::{Ring, RotationTick},
+    observation::validate_symmetric3,
     to_f64,
     unit_sphere::{exp_map, log_map, orthonormal_pair, tangent_basis, transport},
 };
@@ -176,28 +177,7 @@ impl<T: RealField + Copy> NormalObservation<T> {
         }
         let what = "normal observation covariance (rad^2)";
         let m = &self.covariance_rad2;
-        let mut scale = T::zero();
-        for value in m.iter() {
-            if !value.is_finite() {
-                return Err(FilterError::NotFinite {
-                    what,
-                    value: to_f64(*value),
-                });
-            }
-            scale = scale.max(value.abs());
-        }
-        let tolerance = T::default_epsilon() * nalgebra::convert(1e3) * scale;
-        for (row, col) in [(0, 1), (0, 2), (1, 2)] {
-            let asymmetry = (m[(row, col)] - m[(col, row)]).abs();
-            if asymmetry > tolerance {
-                return Err(FilterError::NotSymmetric {
-                    what,
-                    row,
-                    col,
-                    asymmetry: to_f64(asymmetry),
-                });
-            }
-        }
+        validate_symmetric3(m, what)?;
         let (b1, b2) = tangent_basis(n);
         if spd2_inverse(&project(m, &b1, &b2)).is_none() {
             return Err(FilterError::NotPositiveDefinite { what });

@@ -116,6 +116,18 @@ pub(crate) fn validate_spd3<T: RealField + Copy>(
     m: &Matrix3<T>,
     what: &'static str,
 ) -> Result<(), FilterError> {
+    validate_symmetric3(m, what)?;
+    if inverse_spd3(m).is_none() {
+        return Err(FilterError::NotPositiveDefinite { what });
+    }
+    Ok(())
+}
+
+/// `m` is finite and symmetric (to a relative 1000 ulp of its largest entry).
+pub(crate) fn validate_symmetric3<T: RealField + Copy>(
+    m: &Matrix3<T>,
+    what: &'static str,
+) -> Result<(), FilterError> {
     let mut scale = T::zero();
     for value in m.iter() {
         if !value.is_finite() {
@@ -137,9 +149,6 @@ pub(crate) fn validate_spd3<T: RealField + Copy>(
                 asymmetry: to_f64(asymmetry),
             });
         }
-    }
-    if inverse_spd3(m).is_none() {
-        return Err(FilterError::NotPositiveDefinite { what });
     }
     Ok(())
 }
