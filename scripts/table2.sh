@@ -66,7 +66,7 @@ for task in $TASKS; do
         demos="$OUT/$task/demos-$mode"
         have=0
         if [ -f "$demos/$task/meta/info.json" ]; then
-            have="$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["total_episodes"])' "$demos/$task/meta/info.json")"
+            have="$("$VENV/bin/python" -c 'import json,sys; print(json.load(open(sys.argv[1]))["total_episodes"])' "$demos/$task/meta/info.json")"
         fi
         if [ "$have" -lt "$EPISODES" ]; then
             echo "== $task: recording $((EPISODES - have)) $mode demonstrations into $demos"
@@ -108,7 +108,7 @@ for task in $TASKS; do
             --policy-latency-ms "$LATENCY_MS" --quiet --json "$OUT/$task/$policy-$mode.eval.json" \
             --trace "$OUT/$task/trace-$policy-$mode" | tail -n 2
         eval_s=$(($(date +%s) - start))
-        python3 - "$OUT/$task/$policy-$mode.eval.json" "$task" "$policy" "$mode" "$EPISODES" "$STEPS" "$train_s" "$eval_s" >>"$CSV" <<'PY'
+        "$VENV/bin/python" - "$OUT/$task/$policy-$mode.eval.json" "$task" "$policy" "$mode" "$EPISODES" "$STEPS" "$train_s" "$eval_s" >>"$CSV" <<'PY'
 import json, sys
 path, task, policy, mode, episodes, steps, train_s, eval_s = sys.argv[1:]
 (r,) = json.load(open(path))
@@ -129,4 +129,4 @@ if [ -f "$fig8_act" ] && [ -f "$fig8_av" ]; then
         "ACT=$fig8_act" "action-velocity=$fig8_av"
 fi
 echo "table2.sh: results in $CSV"
-column -s, -t "$CSV"
+column -s, -t "$CSV" 2>/dev/null || cat "$CSV"
