@@ -19,11 +19,20 @@
 //! The twist is saturated and rate-limited (acceleration limits); the forward speed is
 //! further capped by the braking distance `sqrt(2 a_max e_d)`, so the base can always
 //! stop before the stand-off distance.
+//!
+//! With [`AamController::with_alignment`] a third error, the heading to the object's face
+//! normal, and the lateral axis join in (see [`NormalAlignment`] and the equations in
+//! the alignment module's docs, repeated on [`AamController::step_with_normal`]):
+//! `Ready` then also needs the heading and the lateral offset within their tolerances.
+//! Without it, every step is the paper's two-error law, bit for bit.
 
-use nalgebra::Vector3;
+use nalgebra::{Point3, Vector3};
 use tonav_core::{BaseTwist, CameraIntrinsics, Pose3, TargetEstimate, TimeDelta, Timestamp};
 
 use crate::ControlError;
+use crate::alignment::{
+    AlignmentErrors, AlignmentStatus, LateralMotion, NormalAlignment, NormalEstimate, NormalFault,
+};
 
 /// Maximum reach of the AgileX Piper, m (defined in `tonav-core` with its other facts).
 pub use tonav_core::PIPER_REACH_M;
@@ -381,13 +390,19 @@ pub struct AamErrors {
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct AamOutput {
-    /// The base command: `vy` is always 0; exactly zero in `SafeStop`; in `Ready` the
-    /// command is zero and the twist ramps to it within the acceleration limits.
+    /// The base command: exactly zero in `SafeStop`; in `Ready` the command is zero and
+    /// the twist ramps to it within the acceleration limits. `vy` is always 0 unless the
+    /// face-normal alignment is active ([`AamController::with_alignment`]); it is then
+    /// commanded only from a reliable normal and ramps to zero without one.
     pub twist: BaseTwist,
     /// The mode after this step.
     pub mode: AamMode,
     /// The errors, when the estimate was usable.
     pub errors: Option<AamErrors>,
+    /// What the face-normal alignment did on this step; [`AlignmentStatus::Off`] without
+    /// one (and in records written before it existed).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub alignment: AlignmentStatus,
 }
 
 /// The hybrid approach controller. Allocation-free; constant time per step.
@@ -426,6 +441,8 @@ pub struct AamController {
     intrinsics: CameraIntrinsics,
     /// Yaw rate sign per unit `e_u`: `-(camera x axis . base y axis)`.
     yaw_sign: f64,
+    base_from_camera: Pose3,
+    alignment: Option<NormalAlignment>,
     mode: AamMode,
     last_now: Option<Timestamp>,
     last_twist: BaseTwist,
@@ -468,6 +485,8 @@ impl AamController {
             // A target right of centre (e_u > 0) lies along the camera's +x, i.e. along
             // base y times `lateral`; yawing towards it turns by sign(lateral).
             yaw_sign: if lateral > 0.0 { 1.0 } else { -1.0 },
+            base_from_camera,
+            alignment: None,
             mode: AamMode::Align,
             last_now: None,
             last_twist: BaseTwist::ZERO,
@@ -475,10 +494,105 @@ impl AamController {
         })
     }
 
+    /// A controller in `Align` mode that also aligns the base with the object's face
+    /// normal and regulates the lateral axis (see [`AamController::step_with_normal`]).
+    /// With [`LateralMotion::Unavailable`] it runs the paper's two-error law, explicitly
+    /// ([`AlignmentStatus::NoLateralAxis`] on every step).
+    ///
+    /// # Errors
+    /// As [`AamController::new`]; [`ControlError::InvalidConfig`] for an invalid
+    /// alignment, or a `view_limit_eu` outside `(ready_enter_eu, align_enter_eu]` (the
+    /// heading term must fade out before the target leaves the `Approach` band, and still
+    /// act where `Ready` is decided).
+    ///
+    /// ```
+    /// use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion};
+    /// use tonav_control::{AamConfig, AamController, NormalAlignment};
+    /// use tonav_core::CameraIntrinsics;
+    /// let rot = UnitQuaternion::from_matrix(&Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0));
+    /// let base_from_camera = Isometry3::from_parts(Translation3::new(0.3, 0.0, 0.2), rot);
+    /// let k = CameraIntrinsics::new(600.0, 600.0, 320.0, 240.0, 640, 480)?;
+    /// let aam = AamController::with_alignment(AamConfig::default(), NormalAlignment::default(), k, base_from_camera)?;
+    /// assert!(aam.alignment().is_some());
+    /// let too_wide = NormalAlignment { view_limit_eu: 0.3, ..NormalAlignment::default() };
+    /// assert!(AamController::with_alignment(AamConfig::default(), too_wide, k, base_from_camera).is_err());
+    /// # Ok::<(), tonav_control::ControlError>(())
+    /// ```
+    pub fn with_alignment(
+        config: AamConfig,
+        alignment: NormalAlignment,
+        intrinsics: CameraIntrinsics,
+        base_from_camera: Pose3,
+    ) -> Result<Self, ControlError> {
+        let mut aam = Self::new(config, intrinsics, base_from_camera)?;
+        alignment.validate()?;
+        let v = alignment.view_limit_eu;
+        if !(v > config.ready_enter_eu && v <= config.align_enter_eu) {
+            return Err(ControlError::InvalidConfig {
+                what: "alignment.view_limit_eu",
+                value: v,
+                why: "must be in (ready_enter_eu, align_enter_eu]",
+            });
+        }
+        aam.alignment = Some(alignment);
+        Ok(aam)
+    }
+
     /// The configuration.
     #[must_use]
     pub fn config(&self) -> &AamConfig {
         &self.config
+    }
+
+    /// The face-normal alignment, if configured.
+    ///
+    /// ```
+    /// use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion};
+    /// use tonav_control::{AamConfig, AamController};
+    /// use tonav_core::CameraIntrinsics;
+    /// let rot = UnitQuaternion::from_matrix(&Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0));
+    /// let k = CameraIntrinsics::new(600.0, 600.0, 320.0, 240.0, 640, 480)?;
+    /// let aam = AamController::new(AamConfig::default(), k, Isometry3::from_parts(Translation3::identity(), rot))?;
+    /// assert!(aam.alignment().is_none()); // the paper's two-error controller
+    /// # Ok::<(), tonav_control::ControlError>(())
+    /// ```
+    #[must_use]
+    pub fn alignment(&self) -> Option<&NormalAlignment> {
+        self.alignment.as_ref()
+    }
+
+    /// The alignment errors for a camera-frame target position and face normal, or why
+    /// the normal cannot be used ([`AlignmentErrors::compute`] in the base frame, through
+    /// the controller's camera mount). Uses the configured alignment's limits and
+    /// desired offset, or the defaults without one.
+    ///
+    /// # Errors
+    /// The [`NormalFault`] for a normal that is not finite, too tilted or not facing the
+    /// robot.
+    ///
+    /// ```
+    /// use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+    /// use tonav_control::{AamConfig, AamController, NormalAlignment};
+    /// use tonav_core::CameraIntrinsics;
+    /// let rot = UnitQuaternion::from_matrix(&Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0));
+    /// let k = CameraIntrinsics::new(600.0, 600.0, 320.0, 240.0, 640, 480)?;
+    /// let aam = AamController::with_alignment(AamConfig::default(), NormalAlignment::default(), k,
+    ///     Isometry3::from_parts(Translation3::identity(), rot))?;
+    /// // Target 1 m ahead, its face seen head-on, the camera 10 cm right of the normal line
+    /// // (the target appears 10 cm left of the optical axis, camera x = -10 cm).
+    /// let e = aam.alignment_errors_for(&Point3::new(-0.1, 0.0, 1.0), &Unit::new_unchecked(-Vector3::z())).unwrap();
+    /// assert!(e.heading_rad.abs() < 1e-12 && (e.lateral_m + 0.1).abs() < 1e-12);
+    /// # Ok::<(), tonav_control::ControlError>(())
+    /// ```
+    pub fn alignment_errors_for(
+        &self,
+        position_camera: &Point3<f64>,
+        normal_camera: &nalgebra::Unit<Vector3<f64>>,
+    ) -> Result<AlignmentErrors, NormalFault> {
+        let a = self.alignment.unwrap_or_default();
+        let p = self.base_from_camera * position_camera;
+        let n = self.base_from_camera.rotation * *normal_camera;
+        AlignmentErrors::compute(&self.base_from_camera, &p, &n, &a)
     }
 
     /// The current mode.
@@ -570,10 +684,74 @@ impl AamController {
     /// own obstacle sensor fired).
     ///
     /// Never fails: every input problem becomes [`AamMode::SafeStop`] with its reason.
+    /// With the face-normal alignment configured this is
+    /// [`AamController::step_with_normal`] without a normal (the two-error law, zero
+    /// lateral command, `Ready` not entered).
     pub fn step(
         &mut self,
         now: Timestamp,
         estimate: Option<&TargetEstimate>,
+        safety: SafetyCheck,
+    ) -> AamOutput {
+        self.step_with_normal(now, estimate, None, safety)
+    }
+
+    /// One control step with the object's face normal (if any): [`AamController::step`]
+    /// plus, with [`AamController::with_alignment`], the heading and lateral axes.
+    /// Without a configured alignment the normal is ignored and the output is exactly
+    /// that of [`AamController::step`].
+    ///
+    /// In `Approach`, with `e_psi` the heading error, `e_l` the lateral error (see
+    /// [`AlignmentErrors`]), `r` the camera's position in the base frame and `sigma` the
+    /// yaw sign of the mount:
+    ///
+    /// - `w = sat(sigma k_u e_u + clamp(1 - |e_u| / e_view, 0, 1) k_psi e_psi)`: the
+    ///   heading term fades out as the target nears the edge of the view band;
+    /// - `v_x` from `e_d` as without alignment (gain, braking cap `sqrt(2 a_x |e_d|)`);
+    /// - `v_y = (u + sin(e_psi) (v_x - w r_y)) / cos(e_psi) - w r_x`, with
+    ///   `u = clamp(-k_l e_l, ±sqrt(2 a_y |e_l|))`: the camera crosses the normal line at
+    ///   exactly `de_l/dt = u` whatever the yaw rate and forward speed of the step;
+    ///
+    /// then each axis saturated and rate limited. `Align` turns in place on `e_u` (zero
+    /// lateral command); `Ready` needs `|e_psi|` and `|e_l|` inside their entry
+    /// tolerances as well, from a reliable normal, and is left past an exit tolerance of
+    /// any error (measured from a reliable normal; while none is given, `Ready` holds).
+    /// An unusable normal ([`AlignmentStatus::Fallback`]) gives the two-error law with a
+    /// zero lateral command: `vy` only ramps down.
+    ///
+    /// ```
+    /// use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+    /// use tonav_control::{AamConfig, AamController, AamMode, AlignmentStatus, NormalAlignment, NormalEstimate, SafetyCheck};
+    /// use tonav_core::{CameraIntrinsics, TargetEstimate, Timestamp};
+    ///
+    /// let rot = UnitQuaternion::from_matrix(&Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0));
+    /// let k = CameraIntrinsics::new(600.0, 600.0, 320.0, 240.0, 640, 480)?;
+    /// let mut aam = AamController::with_alignment(AamConfig::default(), NormalAlignment::default(), k,
+    ///     Isometry3::from_parts(Translation3::identity(), rot))?;
+    /// let mut t = 1_000_000_000u64;
+    /// let mut out = None;
+    /// for _ in 0..50 {
+    ///     t += 4_545_455;
+    ///     let now = Timestamp::from_nanos(t);
+    ///     // Target centred 1.5 m ahead; its face turned so that the normal (towards the
+    ///     // camera) leans to camera -x (base left): the normal line passes 20 cm left
+    ///     // of the camera.
+    ///     let estimate = TargetEstimate { stamp: now, position_m: Point3::new(0.0, 0.0, 1.5),
+    ///         velocity_m_s: Vector3::zeros(), covariance: Matrix6::identity() * 1e-4, last_measurement: Some(now) };
+    ///     let n = Unit::new_normalize(Vector3::new(-0.2, 0.0, -1.5));
+    ///     out = Some(aam.step_with_normal(now, Some(&estimate), Some(&NormalEstimate::new(n, true)), SafetyCheck::Clear));
+    /// }
+    /// let out = out.unwrap();
+    /// assert_eq!(out.mode, AamMode::Approach);
+    /// assert!(matches!(out.alignment, AlignmentStatus::Active(_)));
+    /// assert!(out.twist.vy_m_s > 0.0); // right of the line: move left
+    /// # Ok::<(), tonav_control::ControlError>(())
+    /// ```
+    pub fn step_with_normal(
+        &mut self,
+        now: Timestamp,
+        estimate: Option<&TargetEstimate>,
+        normal: Option<&NormalEstimate>,
         safety: SafetyCheck,
     ) -> AamOutput {
         let c = self.config;
@@ -583,30 +761,59 @@ impl AamController {
         };
         let Some(dt) = dt else {
             // Keep `last_now`: time must pass the latest stamp seen before moving again.
-            return self.stop(SafeStopReason::ClockNotMonotonic, None);
+            return self.stop(
+                SafeStopReason::ClockNotMonotonic,
+                None,
+                AlignmentStatus::Off,
+            );
         };
         self.last_now = Some(now);
         let dt_s = dt.min(c.max_step).as_secs_f64();
 
         let errors = match self.perception_check(now, estimate) {
             Ok(e) => e,
-            Err(reason) => return self.stop(reason, None),
+            Err(reason) => return self.stop(reason, None, self.status_without_target()),
+        };
+        // `perception_check` succeeded, so there is an estimate.
+        let alignment = match estimate {
+            Some(est) => self.alignment_status(&est.position_m, normal),
+            None => self.status_without_target(),
         };
         if safety == SafetyCheck::Violated {
-            return self.stop(SafeStopReason::SafetyViolation, Some(errors));
+            return self.stop(SafeStopReason::SafetyViolation, Some(errors), alignment);
         }
         let (eu, ed) = (errors.e_u.abs(), errors.e_d_m.abs());
+        let active = alignment.errors().copied();
+        let gated = self.lateral_alignment().is_some();
 
         // Mode transitions, with hysteresis.
+        let aligned_beyond_exit = match (self.lateral_alignment(), active) {
+            (Some(a), Some(e)) => {
+                e.heading_rad.abs() > a.ready_exit_heading_rad
+                    || e.lateral_m.abs() > a.ready_exit_lateral_m
+            }
+            _ => false,
+        };
         self.mode = match self.mode {
             AamMode::SafeStop(_) => AamMode::Align,
             AamMode::Align if eu < c.align_exit_eu => AamMode::Approach,
             AamMode::Approach if eu > c.align_enter_eu => AamMode::Align,
-            AamMode::Ready if eu > c.ready_exit_eu || ed > c.ready_exit_ed_m => AamMode::Approach,
+            AamMode::Ready
+                if eu > c.ready_exit_eu || ed > c.ready_exit_ed_m || aligned_beyond_exit =>
+            {
+                AamMode::Approach
+            }
             m => m,
         };
         if self.mode == AamMode::Approach {
-            if eu < c.ready_enter_eu && ed < c.ready_enter_ed_m {
+            let aligned_inside = match (self.lateral_alignment(), active) {
+                (Some(a), Some(e)) => {
+                    e.heading_rad.abs() < a.ready_enter_heading_rad
+                        && e.lateral_m.abs() < a.ready_enter_lateral_m
+                }
+                _ => !gated,
+            };
+            if eu < c.ready_enter_eu && ed < c.ready_enter_ed_m && aligned_inside {
                 let since = *self.dwell_since.get_or_insert(now);
                 if now.checked_since(since).is_some_and(|d| d >= c.ready_dwell) {
                     self.mode = AamMode::Ready;
@@ -619,8 +826,20 @@ impl AamController {
             self.dwell_since = None;
         }
 
-        let yaw_cmd = (self.yaw_sign * c.yaw_gain_rad_s * errors.e_u)
-            .clamp(-c.max_yaw_rate_rad_s, c.max_yaw_rate_rad_s);
+        let steer = match (self.mode, self.lateral_alignment(), active) {
+            (AamMode::Approach, Some(a), Some(e)) => Some((a, e)),
+            _ => None,
+        };
+        let yaw_cmd = match steer {
+            None => (self.yaw_sign * c.yaw_gain_rad_s * errors.e_u)
+                .clamp(-c.max_yaw_rate_rad_s, c.max_yaw_rate_rad_s),
+            Some((a, e)) => {
+                let fade = (1.0 - eu / a.view_limit_eu).clamp(0.0, 1.0);
+                (self.yaw_sign * c.yaw_gain_rad_s * errors.e_u
+                    + fade * a.heading_gain_1_s * e.heading_rad)
+                    .clamp(-c.max_yaw_rate_rad_s, c.max_yaw_rate_rad_s)
+            }
+        };
         let (vx_cmd, yaw_cmd) = match self.mode {
             AamMode::Align => (0.0, yaw_cmd),
             AamMode::Approach => {
@@ -633,28 +852,109 @@ impl AamController {
             }
             AamMode::Ready | AamMode::SafeStop(_) => (0.0, 0.0),
         };
+        let vx = rate_limit(
+            self.last_twist.vx_m_s,
+            vx_cmd,
+            c.max_forward_accel_m_s2 * dt_s,
+        );
+        let yaw_rate = rate_limit(
+            self.last_twist.yaw_rate_rad_s,
+            yaw_cmd,
+            c.max_yaw_accel_rad_s2 * dt_s,
+        );
+        let vy = match self.lateral_alignment() {
+            None => 0.0,
+            Some(a) => {
+                let cmd = match steer {
+                    Some((_, e)) => self.lateral_command(&a, &e, vx, yaw_rate),
+                    None => 0.0,
+                };
+                rate_limit(self.last_twist.vy_m_s, cmd, a.max_lateral_accel_m_s2 * dt_s)
+            }
+        };
         let twist = BaseTwist {
-            vx_m_s: rate_limit(
-                self.last_twist.vx_m_s,
-                vx_cmd,
-                c.max_forward_accel_m_s2 * dt_s,
-            ),
-            vy_m_s: 0.0,
-            yaw_rate_rad_s: rate_limit(
-                self.last_twist.yaw_rate_rad_s,
-                yaw_cmd,
-                c.max_yaw_accel_rad_s2 * dt_s,
-            ),
+            vx_m_s: vx,
+            vy_m_s: vy,
+            yaw_rate_rad_s: yaw_rate,
         };
         self.last_twist = twist;
         AamOutput {
             twist,
             mode: self.mode,
             errors: Some(errors),
+            alignment,
         }
     }
 
-    fn stop(&mut self, reason: SafeStopReason, errors: Option<AamErrors>) -> AamOutput {
+    /// The alignment when it drives the lateral axis (configured, with a lateral axis).
+    fn lateral_alignment(&self) -> Option<NormalAlignment> {
+        self.alignment
+            .filter(|a| a.lateral_motion == LateralMotion::Available)
+    }
+
+    /// The status on a step whose target position is unusable.
+    fn status_without_target(&self) -> AlignmentStatus {
+        match self.alignment {
+            Some(a) if a.lateral_motion == LateralMotion::Unavailable => {
+                AlignmentStatus::NoLateralAxis
+            }
+            _ => AlignmentStatus::Off,
+        }
+    }
+
+    fn alignment_status(
+        &self,
+        position_camera: &Point3<f64>,
+        normal: Option<&NormalEstimate>,
+    ) -> AlignmentStatus {
+        let Some(a) = self.alignment else {
+            return AlignmentStatus::Off;
+        };
+        if a.lateral_motion == LateralMotion::Unavailable {
+            return AlignmentStatus::NoLateralAxis;
+        }
+        let Some(n) = normal else {
+            return AlignmentStatus::Fallback(NormalFault::Missing);
+        };
+        if !n.reliable {
+            return AlignmentStatus::Fallback(NormalFault::Unreliable);
+        }
+        let p = self.base_from_camera * position_camera;
+        let n_base = self.base_from_camera.rotation * n.normal_camera;
+        match AlignmentErrors::compute(&self.base_from_camera, &p, &n_base, &a) {
+            Ok(e) => AlignmentStatus::Active(e),
+            Err(fault) => AlignmentStatus::Fallback(fault),
+        }
+    }
+
+    /// The decoupled lateral speed command (before saturation by the rate limiter,
+    /// saturated to the lateral speed limit).
+    fn lateral_command(
+        &self,
+        a: &NormalAlignment,
+        e: &AlignmentErrors,
+        vx_m_s: f64,
+        yaw_rate_rad_s: f64,
+    ) -> f64 {
+        let brake = libm::sqrt(2.0 * a.max_lateral_accel_m_s2 * e.lateral_m.abs());
+        let u = (-a.lateral_gain_1_s * e.lateral_m).clamp(-brake, brake);
+        let r = &self.base_from_camera.translation.vector;
+        let (s, cos) = (libm::sin(e.heading_rad), libm::cos(e.heading_rad));
+        // |e_psi| <= max_heading_error_rad < pi/2, so cos > 0.
+        let vy = (u + s * (vx_m_s - yaw_rate_rad_s * r.y)) / cos - yaw_rate_rad_s * r.x;
+        if vy.is_finite() {
+            vy.clamp(-a.max_lateral_m_s, a.max_lateral_m_s)
+        } else {
+            0.0
+        }
+    }
+
+    fn stop(
+        &mut self,
+        reason: SafeStopReason,
+        errors: Option<AamErrors>,
+        alignment: AlignmentStatus,
+    ) -> AamOutput {
         self.mode = AamMode::SafeStop(reason);
         self.dwell_since = None;
         self.last_twist = BaseTwist::ZERO;
@@ -662,6 +962,7 @@ impl AamController {
             twist: BaseTwist::ZERO,
             mode: self.mode,
             errors,
+            alignment,
         }
     }
 }
@@ -826,6 +1127,151 @@ mod tests {
             aam.step(t2, Some(&est), SafetyCheck::Clear).mode,
             AamMode::Align
         );
+    }
+
+    fn aligned(camera_x_m: f64) -> AamController {
+        let rot = UnitQuaternion::from_matrix(&Matrix3::new(
+            0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+        ));
+        let k = CameraIntrinsics::new(600.0, 600.0, 320.0, 240.0, 640, 480).unwrap();
+        AamController::with_alignment(
+            AamConfig::default(),
+            NormalAlignment::default(),
+            k,
+            Isometry3::from_parts(Translation3::new(camera_x_m, 0.05, 0.2), rot),
+        )
+        .unwrap()
+    }
+
+    /// The lateral law's decoupling: moving the base by the commanded twist for a short
+    /// time changes the lateral error by `u dt`, whatever the heading error, yaw rate and
+    /// forward speed (the camera sits ahead of and beside the base origin).
+    #[test]
+    fn lateral_command_moves_the_camera_across_the_line_at_u() {
+        let aam = aligned(0.3);
+        let a = NormalAlignment::default();
+        for (heading, vx, w, lateral) in [
+            (0.3, 0.2, 0.4, 0.25),
+            (-0.5, 0.1, -0.3, -0.1),
+            (0.0, 0.0, 0.5, 0.05),
+            (1.0, 0.3, 0.2, 0.3),
+        ] {
+            // Face normal (towards the base) at angle `heading` from the base's backward
+            // axis; place the target so the camera is `lateral` off the normal line.
+            let x_a = Vector3::new(libm::cos(heading), libm::sin(heading), 0.0);
+            let y_a = Vector3::new(-x_a.y, x_a.x, 0.0);
+            let cam = aam.base_from_camera.translation.vector;
+            let p = Point3::new(cam.x, cam.y, 0.25) + x_a * 1.0 - y_a * lateral;
+            let n = nalgebra::Unit::new_unchecked(-x_a);
+            let e = AlignmentErrors::compute(&aam.base_from_camera, &p, &n, &a).unwrap();
+            assert!((e.lateral_m - lateral).abs() < 1e-12);
+            assert!((e.heading_rad - heading).abs() < 1e-12);
+            let brake = libm::sqrt(2.0 * a.max_lateral_accel_m_s2 * lateral.abs());
+            let u = (-a.lateral_gain_1_s * lateral).clamp(-brake, brake);
+            let vy = aam.lateral_command(&a, &e, vx, w);
+            if vy.abs() >= a.max_lateral_m_s {
+                continue; // saturated: the identity does not hold
+            }
+            // Move the base by the twist over dt (exact for constant twist, to first order).
+            let dt = 1e-6;
+            let motion = Isometry3::new(
+                Vector3::new(vx * dt, vy * dt, 0.0),
+                Vector3::new(0.0, 0.0, w * dt),
+            );
+            // New target and normal in the moved base frame.
+            let p_new = motion.inverse() * p;
+            let n_new = motion.inverse().rotation * n;
+            let e_new =
+                AlignmentErrors::compute(&aam.base_from_camera, &p_new, &n_new, &a).unwrap();
+            let rate = (e_new.lateral_m - e.lateral_m) / dt;
+            assert!((rate - u).abs() < 1e-4, "rate {rate} vs u {u}");
+            assert!(((e_new.heading_rad - e.heading_rad) / dt + w).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn fallback_without_a_reliable_normal_and_ready_gating() {
+        let mut aam = aligned(0.0);
+        let t = |i: u64| Timestamp::from_nanos(1_000_000_000 + i * 4_545_455);
+        // Centred target at d*: the two-error Ready would come after the dwell.
+        let p = Point3::new(-0.01, 0.0, DEFAULT_STAND_OFF_M);
+        let turned = NormalEstimate::new(
+            nalgebra::Unit::try_new(Vector3::new(0.2, 0.0, -1.0), 1e-9).unwrap(),
+            true,
+        );
+        let mut last = None;
+        for i in 1..300 {
+            let out =
+                aam.step_with_normal(t(i), Some(&estimate(t(i), p)), None, SafetyCheck::Clear);
+            assert_eq!(
+                out.alignment,
+                AlignmentStatus::Fallback(NormalFault::Missing)
+            );
+            assert_eq!(out.twist.vy_m_s, 0.0);
+            last = Some(out);
+        }
+        // Without a normal, Ready never comes.
+        assert_eq!(last.map(|o| o.mode), Some(AamMode::Approach));
+        let stale = NormalEstimate {
+            reliable: false,
+            ..turned
+        };
+        let out = aam.step_with_normal(
+            t(300),
+            Some(&estimate(t(300), p)),
+            Some(&stale),
+            SafetyCheck::Clear,
+        );
+        assert_eq!(
+            out.alignment,
+            AlignmentStatus::Fallback(NormalFault::Unreliable)
+        );
+        assert_eq!(out.twist.vy_m_s, 0.0);
+        // With the turned normal the base moves sideways and turns.
+        let out = aam.step_with_normal(
+            t(301),
+            Some(&estimate(t(301), p)),
+            Some(&turned),
+            SafetyCheck::Clear,
+        );
+        assert!(matches!(out.alignment, AlignmentStatus::Active(_)));
+        assert!(out.twist.vy_m_s != 0.0);
+        // The normal is lost again: the lateral speed only ramps down.
+        let vy = out.twist.vy_m_s;
+        let out =
+            aam.step_with_normal(t(302), Some(&estimate(t(302), p)), None, SafetyCheck::Clear);
+        assert!(out.twist.vy_m_s.abs() < vy.abs() && out.twist.vy_m_s * vy >= 0.0);
+    }
+
+    #[test]
+    fn a_base_without_lateral_axis_runs_the_paper_law() {
+        let mut plain = controller();
+        let rot = UnitQuaternion::from_matrix(&Matrix3::new(
+            0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+        ));
+        let k = CameraIntrinsics::new(600.0, 600.0, 320.0, 240.0, 640, 480).unwrap();
+        let mut no_axis = AamController::with_alignment(
+            AamConfig::default(),
+            NormalAlignment {
+                lateral_motion: LateralMotion::Unavailable,
+                ..NormalAlignment::default()
+            },
+            k,
+            Isometry3::from_parts(Translation3::identity(), rot),
+        )
+        .unwrap();
+        let n = NormalEstimate::new(
+            nalgebra::Unit::try_new(Vector3::new(0.3, 0.0, -1.0), 1e-9).unwrap(),
+            true,
+        );
+        for i in 1..300u64 {
+            let now = Timestamp::from_nanos(1_000_000_000 + i * 4_545_455);
+            let est = estimate(now, Point3::new(0.1, 0.0, 1.2));
+            let a = plain.step(now, Some(&est), SafetyCheck::Clear);
+            let b = no_axis.step_with_normal(now, Some(&est), Some(&n), SafetyCheck::Clear);
+            assert_eq!((a.twist, a.mode, a.errors), (b.twist, b.mode, b.errors));
+            assert_eq!(b.alignment, AlignmentStatus::NoLateralAxis);
+        }
     }
 
     #[test]

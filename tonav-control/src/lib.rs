@@ -6,6 +6,7 @@
 #![cfg_attr(docsrs, feature(doc_cfg))]
 
 mod aam;
+mod alignment;
 mod error;
 mod impedance;
 #[cfg(feature = "qp")]
@@ -16,6 +17,9 @@ mod velocity_reference;
 pub use aam::{
     AamConfig, AamController, AamErrors, AamMode, AamOutput, DEFAULT_STAND_OFF_M, PIPER_REACH_M,
     REACH_FRACTION, SafeStopReason, SafetyCheck, stand_off_from_reach,
+};
+pub use alignment::{
+    AlignmentErrors, AlignmentStatus, LateralMotion, NormalAlignment, NormalEstimate, NormalFault,
 };
 pub use error::ControlError;
 pub use impedance::{
