@@ -2,12 +2,13 @@
 // Test helpers outside #[test] functions unwrap and panic on purpose: a failure is the test failing.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use proptest::prelude::*;
 use tonav_control::{
-    AamConfig, AamController, AamMode, ControlError, GapPolicy, ImpedanceController,
-    ImpedanceGains, ImpedanceMode, ImpedanceReference, MitRanges, SafeStopReason, SafetyCheck,
-    VelocityReference, VelocityReferenceConfig,
+    AamConfig, AamController, AamMode, AlignmentStatus, ControlError, GapPolicy,
+    ImpedanceController, ImpedanceGains, ImpedanceMode, ImpedanceReference, LateralMotion,
+    MitRanges, NormalAlignment, NormalEstimate, SafeStopReason, SafetyCheck, VelocityReference,
+    VelocityReferenceConfig,
 };
 use tonav_core::{
     CameraIntrinsics, JointLimits, JointState, JointVector, TargetEstimate, TimeDelta, Timestamp,
@@ -349,6 +350,41 @@ mod serde_round_trip {
         assert_eq!(round_trip(&vr), vr);
         let mode = AamMode::SafeStop(SafeStopReason::Uncertain);
         assert_eq!(round_trip(&mode), mode);
+        let alignment = NormalAlignment {
+            lateral_motion: LateralMotion::Unavailable,
+            desired_lateral_offset_m: 0.01,
+            ..NormalAlignment::default()
+        };
+        assert_eq!(round_trip(&alignment), alignment);
+        // A partial alignment section takes the defaults for the rest.
+        let partial: NormalAlignment =
+            serde_json::from_str(r#"{"ready_enter_lateral_m": 0.01}"#).unwrap();
+        assert_eq!(partial.ready_enter_lateral_m, 0.01);
+        assert_eq!(
+            partial.ready_exit_lateral_m,
+            NormalAlignment::default().ready_exit_lateral_m
+        );
+        let normal = NormalEstimate::new(Unit::new_unchecked(-Vector3::z()), true);
+        assert_eq!(round_trip(&normal), normal);
+    }
+
+    /// An output recorded before the alignment existed (no `alignment` field) still
+    /// loads, as `AlignmentStatus::Off`; a new one round-trips.
+    #[test]
+    fn outputs_load_with_and_without_the_alignment_status() {
+        let old = r#"{"twist":{"vx_m_s":0.1,"vy_m_s":0.0,"yaw_rate_rad_s":-0.2},"mode":"Approach","errors":{"e_u":0.01,"e_d_m":0.5}}"#;
+        let out: tonav_control::AamOutput = serde_json::from_str(old).unwrap();
+        assert_eq!(out.alignment, AlignmentStatus::Off);
+        assert_eq!(round_trip(&out), out);
+        let active = tonav_control::AamOutput {
+            alignment: AlignmentStatus::Active(tonav_control::AlignmentErrors {
+                heading_rad: 0.1,
+                lateral_m: -0.02,
+                along_normal_m: 0.5,
+            }),
+            ..out
+        };
+        assert_eq!(round_trip(&active), active);
         #[cfg(feature = "qp")]
         {
             use tonav_control::{SafetyFilterConfig, SafetyVerdict, SolverFailure, StopReason};
@@ -356,6 +392,377 @@ mod serde_round_trip {
             assert_eq!(round_trip(&cfg), cfg);
             let v = SafetyVerdict::Stopped(StopReason::SolverFailed(SolverFailure::MaxIterations));
             assert_eq!(round_trip(&v), v);
+        }
+    }
+}
+
+/// The two-error controller exactly as it was before the face-normal alignment (commit
+/// d894e43), rebuilt on the public API: the reference that the alignment-off output must
+/// equal bit for bit.
+mod paper_reference {
+    use nalgebra::{Point3, Vector3};
+    use tonav_control::{AamConfig, AamErrors, AamMode, SafeStopReason, SafetyCheck};
+    use tonav_core::{BaseTwist, CameraIntrinsics, Pose3, TargetEstimate, TimeDelta, Timestamp};
+
+    pub(crate) struct PaperAam {
+        c: AamConfig,
+        k: CameraIntrinsics,
+        yaw_sign: f64,
+        mode: AamMode,
+        last_now: Option<Timestamp>,
+        last_twist: BaseTwist,
+        dwell_since: Option<Timestamp>,
+    }
+
+    fn rate_limit(previous: f64, target: f64, max_change: f64) -> f64 {
+        target.clamp(previous - max_change, previous + max_change)
+    }
+
+    impl PaperAam {
+        pub(crate) fn new(c: AamConfig, k: CameraIntrinsics, base_from_camera: Pose3) -> Self {
+            let lateral = (base_from_camera.rotation * Vector3::x()).y;
+            Self {
+                c,
+                k,
+                yaw_sign: if lateral > 0.0 { 1.0 } else { -1.0 },
+                mode: AamMode::Align,
+                last_now: None,
+                last_twist: BaseTwist::ZERO,
+                dwell_since: None,
+            }
+        }
+
+        fn errors_for(&self, p: &Point3<f64>) -> Result<AamErrors, SafeStopReason> {
+            if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+                return Err(SafeStopReason::NonFinite);
+            }
+            if p.z <= 0.0 {
+                return Err(SafeStopReason::BehindCamera);
+            }
+            let uv = self.k.project(p).ok_or(SafeStopReason::BehindCamera)?;
+            if !self.k.contains(&uv) {
+                return Err(SafeStopReason::OutOfImage);
+            }
+            let half_w = f64::from(self.k.width()) / 2.0;
+            Ok(AamErrors {
+                e_u: (uv.x - half_w) / half_w,
+                e_d_m: p.z - self.c.stand_off_m,
+            })
+        }
+
+        fn perception(
+            &self,
+            now: Timestamp,
+            est: Option<&TargetEstimate>,
+        ) -> Result<AamErrors, SafeStopReason> {
+            let c = &self.c;
+            let est = est.ok_or(SafeStopReason::NoEstimate)?;
+            let trace = est.position_variance_trace();
+            if !trace.is_finite() || !est.velocity_m_s.iter().all(|v| v.is_finite()) {
+                return Err(SafeStopReason::NonFinite);
+            }
+            match now.checked_since(est.stamp) {
+                Some(age) if !age.is_negative() && age <= c.estimate_timeout => {}
+                _ => return Err(SafeStopReason::EstimateStale),
+            }
+            let last = est.last_measurement.ok_or(SafeStopReason::NoMeasurement)?;
+            let future_limit = c.estimate_timeout.checked_neg().unwrap_or(TimeDelta::MIN);
+            match now.checked_since(last) {
+                Some(age) if age <= c.measurement_timeout && age >= future_limit => {}
+                _ => return Err(SafeStopReason::MeasurementTimeout),
+            }
+            let bound = if matches!(self.mode, AamMode::SafeStop(_)) {
+                c.max_position_variance_m2 * c.recover_variance_fraction
+            } else {
+                c.max_position_variance_m2
+            };
+            if trace > bound {
+                return Err(SafeStopReason::Uncertain);
+            }
+            self.errors_for(&est.position_m)
+        }
+
+        fn stop(
+            &mut self,
+            r: SafeStopReason,
+            e: Option<AamErrors>,
+        ) -> (BaseTwist, AamMode, Option<AamErrors>) {
+            self.mode = AamMode::SafeStop(r);
+            self.dwell_since = None;
+            self.last_twist = BaseTwist::ZERO;
+            (BaseTwist::ZERO, self.mode, e)
+        }
+
+        pub(crate) fn step(
+            &mut self,
+            now: Timestamp,
+            estimate: Option<&TargetEstimate>,
+            safety: SafetyCheck,
+        ) -> (BaseTwist, AamMode, Option<AamErrors>) {
+            let c = self.c;
+            let dt = match self.last_now {
+                None => Some(c.nominal_step),
+                Some(prev) => now.checked_since(prev).filter(|d| !d.is_negative()),
+            };
+            let Some(dt) = dt else {
+                return self.stop(SafeStopReason::ClockNotMonotonic, None);
+            };
+            self.last_now = Some(now);
+            let dt_s = dt.min(c.max_step).as_secs_f64();
+            let errors = match self.perception(now, estimate) {
+                Ok(e) => e,
+                Err(r) => return self.stop(r, None),
+            };
+            if safety == SafetyCheck::Violated {
+                return self.stop(SafeStopReason::SafetyViolation, Some(errors));
+            }
+            let (eu, ed) = (errors.e_u.abs(), errors.e_d_m.abs());
+            self.mode = match self.mode {
+                AamMode::SafeStop(_) => AamMode::Align,
+                AamMode::Align if eu < c.align_exit_eu => AamMode::Approach,
+                AamMode::Approach if eu > c.align_enter_eu => AamMode::Align,
+                AamMode::Ready if eu > c.ready_exit_eu || ed > c.ready_exit_ed_m => {
+                    AamMode::Approach
+                }
+                m => m,
+            };
+            if self.mode == AamMode::Approach {
+                if eu < c.ready_enter_eu && ed < c.ready_enter_ed_m {
+                    let since = *self.dwell_since.get_or_insert(now);
+                    if now.checked_since(since).is_some_and(|d| d >= c.ready_dwell) {
+                        self.mode = AamMode::Ready;
+                    }
+                } else {
+                    self.dwell_since = None;
+                }
+            }
+            if self.mode != AamMode::Approach {
+                self.dwell_since = None;
+            }
+            let yaw_cmd = (self.yaw_sign * c.yaw_gain_rad_s * errors.e_u)
+                .clamp(-c.max_yaw_rate_rad_s, c.max_yaw_rate_rad_s);
+            let (vx_cmd, yaw_cmd) = match self.mode {
+                AamMode::Align => (0.0, yaw_cmd),
+                AamMode::Approach => {
+                    let e = errors.e_d_m;
+                    let brake = libm::sqrt(2.0 * c.max_forward_accel_m_s2 * e.abs());
+                    let v = (c.forward_gain_1_s * e).clamp(-brake, brake);
+                    (v.clamp(-c.max_reverse_m_s, c.max_forward_m_s), yaw_cmd)
+                }
+                AamMode::Ready | AamMode::SafeStop(_) => (0.0, 0.0),
+            };
+            let twist = BaseTwist {
+                vx_m_s: rate_limit(
+                    self.last_twist.vx_m_s,
+                    vx_cmd,
+                    c.max_forward_accel_m_s2 * dt_s,
+                ),
+                vy_m_s: 0.0,
+                yaw_rate_rad_s: rate_limit(
+                    self.last_twist.yaw_rate_rad_s,
+                    yaw_cmd,
+                    c.max_yaw_accel_rad_s2 * dt_s,
+                ),
+            };
+            self.last_twist = twist;
+            (twist, self.mode, Some(errors))
+        }
+    }
+}
+
+fn intrinsics() -> CameraIntrinsics {
+    CameraIntrinsics::new(600.0, 600.0, 320.0, 240.0, 640, 480).unwrap()
+}
+
+fn aligned_aam(alignment: NormalAlignment) -> AamController {
+    AamController::with_alignment(
+        AamConfig::default(),
+        alignment,
+        intrinsics(),
+        forward_camera(),
+    )
+    .unwrap()
+}
+
+/// A face normal in the camera frame: mostly facing the camera (turned by `yaw` about the
+/// camera's vertical axis and tilted by `tilt`), sometimes anything, sometimes not
+/// reliable, sometimes missing.
+#[derive(Clone, Debug)]
+struct NormalTick {
+    yaw: f64,
+    tilt: f64,
+    any: Option<(f64, f64, f64)>,
+    reliable: bool,
+    present: bool,
+}
+
+fn normal_tick() -> impl Strategy<Value = NormalTick> {
+    (
+        -1.2f64..1.2,
+        -0.3f64..0.3,
+        proptest::option::weighted(0.1, (-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0)),
+        proptest::bool::weighted(0.85),
+        proptest::bool::weighted(0.95),
+    )
+        .prop_map(|(yaw, tilt, any, reliable, present)| NormalTick {
+            yaw,
+            tilt,
+            any,
+            reliable,
+            present,
+        })
+}
+
+fn normal_at(t: &NormalTick) -> Option<NormalEstimate> {
+    let v = match t.any {
+        Some((x, y, z)) => Vector3::new(x, y, z),
+        // Towards the camera is -z; turn it about the camera's y (vertical) axis, tilt
+        // it about x.
+        None => {
+            UnitQuaternion::from_euler_angles(t.tilt, t.yaw, 0.0) * Vector3::new(0.0, 0.0, -1.0)
+        }
+    };
+    let n = Unit::try_new(v, 1e-6)?;
+    t.present.then_some(NormalEstimate::new(n, t.reliable))
+}
+
+/// Ticks whose target mostly sits in view at approach distances, so that `Approach`
+/// (and the lateral axis) is reached often.
+fn approach_tick() -> impl Strategy<Value = Tick> {
+    (tick(), -0.3f64..0.3, 0.3f64..2.5, any::<bool>()).prop_map(|(mut t, x, z, keep)| {
+        if keep {
+            t.p = (x, 0.0, z);
+        }
+        t
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(512))]
+
+    /// With the alignment on, whatever the normals: every axis within its saturation
+    /// limit, the change per step within its acceleration limit (except the drop to zero
+    /// of a safe stop), and lateral speed only from a reliable, usable normal: on a step
+    /// without one, `|vy|` does not grow (it only ramps towards zero), and before the
+    /// first usable normal it is exactly zero.
+    #[test]
+    fn aligned_twist_within_limits_and_no_lateral_motion_without_a_normal(
+        ticks in proptest::collection::vec((approach_tick(), normal_tick()), 1..300),
+    ) {
+        let a = NormalAlignment::default();
+        let mut ctl = aligned_aam(a);
+        let c = *ctl.config();
+        let mut now = Timestamp::from_nanos(10_000_000_000);
+        let mut prev_twist = ctl.last_twist();
+        let mut prev_now: Option<Timestamp> = None;
+        let mut ever_active = false;
+        for (t, nt) in &ticks {
+            now = now.saturating_add(TimeDelta::from_nanos(t.dt_ns));
+            let est = estimate_at(now, t);
+            let normal = normal_at(nt);
+            let out = ctl.step_with_normal(
+                now,
+                t.present.then_some(&est),
+                normal.as_ref(),
+                SafetyCheck::violated_if(t.violated),
+            );
+            let tw = out.twist;
+            prop_assert!(tw.is_finite());
+            prop_assert!(tw.vx_m_s <= c.max_forward_m_s + 1e-12 && tw.vx_m_s >= -c.max_reverse_m_s - 1e-12);
+            prop_assert!(tw.yaw_rate_rad_s.abs() <= c.max_yaw_rate_rad_s + 1e-12);
+            prop_assert!(tw.vy_m_s.abs() <= a.max_lateral_m_s + 1e-12);
+            let usable = matches!(out.alignment, AlignmentStatus::Active(_));
+            if usable {
+                prop_assert!(normal.is_some_and(|n| n.reliable));
+            }
+            ever_active |= usable;
+            if !ever_active {
+                prop_assert_eq!(tw.vy_m_s, 0.0);
+            }
+            if let AamMode::SafeStop(_) = out.mode {
+                prop_assert!(tw.is_zero());
+            } else {
+                let dt = match prev_now {
+                    Some(p) => now.checked_since(p).unwrap().min(c.max_step),
+                    None => c.nominal_step,
+                }
+                .as_secs_f64();
+                prop_assert!((tw.vx_m_s - prev_twist.vx_m_s).abs() <= c.max_forward_accel_m_s2 * dt + 1e-12);
+                prop_assert!((tw.yaw_rate_rad_s - prev_twist.yaw_rate_rad_s).abs() <= c.max_yaw_accel_rad_s2 * dt + 1e-12);
+                prop_assert!((tw.vy_m_s - prev_twist.vy_m_s).abs() <= a.max_lateral_accel_m_s2 * dt + 1e-12);
+                if !usable || out.mode != AamMode::Approach {
+                    // Lateral command zero: the speed only decays, never changes sign.
+                    prop_assert!(tw.vy_m_s.abs() <= prev_twist.vy_m_s.abs());
+                    prop_assert!(tw.vy_m_s * prev_twist.vy_m_s >= 0.0);
+                }
+            }
+            if out.mode == AamMode::Ready && prev_twist.vy_m_s == 0.0 {
+                prop_assert_eq!(tw.vy_m_s, 0.0);
+            }
+            if !matches!(out.mode, AamMode::SafeStop(SafeStopReason::ClockNotMonotonic)) {
+                prev_now = Some(now);
+            }
+            prev_twist = tw;
+        }
+    }
+
+    /// `Ready` with the alignment on is only entered from a step whose reliable normal
+    /// puts the heading and lateral errors inside their entry tolerances.
+    #[test]
+    fn aligned_ready_needs_heading_and_lateral(
+        ticks in proptest::collection::vec((approach_tick(), normal_tick()), 1..300),
+    ) {
+        let a = NormalAlignment::default();
+        let mut ctl = aligned_aam(a);
+        let mut now = Timestamp::from_nanos(10_000_000_000);
+        let mut prev_mode = ctl.mode();
+        for (t, nt) in &ticks {
+            now = now.saturating_add(TimeDelta::from_nanos(t.dt_ns));
+            let est = estimate_at(now, t);
+            let out = ctl.step_with_normal(now, t.present.then_some(&est), normal_at(nt).as_ref(), SafetyCheck::violated_if(t.violated));
+            if out.mode == AamMode::Ready && prev_mode != AamMode::Ready {
+                let e = out.alignment.errors().copied();
+                prop_assert!(e.is_some(), "entered Ready with {:?}", out.alignment);
+                let e = e.unwrap();
+                prop_assert!(e.heading_rad.abs() < a.ready_enter_heading_rad);
+                prop_assert!(e.lateral_m.abs() < a.ready_enter_lateral_m);
+            }
+            prev_mode = out.mode;
+        }
+    }
+
+    /// Without an alignment, and with one for a base without a lateral axis, the output
+    /// (twist, mode, errors) equals the pre-alignment controller's bit for bit, whatever
+    /// normal is passed.
+    #[test]
+    fn alignment_off_equals_the_paper_controller(
+        ticks in proptest::collection::vec((tick(), normal_tick()), 1..200),
+    ) {
+        let mut reference = paper_reference::PaperAam::new(AamConfig::default(), intrinsics(), forward_camera());
+        let mut reference_b = paper_reference::PaperAam::new(AamConfig::default(), intrinsics(), forward_camera());
+        let mut off = aam();
+        let mut plain = aam();
+        let mut no_axis = aligned_aam(NormalAlignment {
+            lateral_motion: LateralMotion::Unavailable,
+            ..NormalAlignment::default()
+        });
+        let mut now = Timestamp::from_nanos(10_000_000_000);
+        for (t, nt) in &ticks {
+            now = now.saturating_add(TimeDelta::from_nanos(t.dt_ns));
+            let est = estimate_at(now, t);
+            let est = t.present.then_some(&est);
+            let normal = normal_at(nt);
+            let safety = SafetyCheck::violated_if(t.violated);
+            let want = reference.step(now, est, safety);
+            let _ = reference_b.step(now, est, safety);
+            let got = off.step_with_normal(now, est, normal.as_ref(), safety);
+            prop_assert_eq!((got.twist, got.mode, got.errors), want);
+            prop_assert_eq!(got.alignment, AlignmentStatus::Off);
+            let got_plain = plain.step(now, est, safety);
+            prop_assert_eq!(got_plain, got);
+            let got = no_axis.step_with_normal(now, est, normal.as_ref(), safety);
+            prop_assert_eq!((got.twist, got.mode, got.errors), want);
+            prop_assert!(matches!(got.alignment, AlignmentStatus::NoLateralAxis | AlignmentStatus::Off));
         }
     }
 }
