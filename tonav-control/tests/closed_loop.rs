@@ -6,11 +6,11 @@
 
 use core::f64::consts::PI;
 
-use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use proptest::prelude::*;
 use tonav_control::{
-    AamConfig, AamController, AamMode, ControlError, SafetyCheck, SubgoalConfig, SubgoalExecutor,
-    SubgoalStatus,
+    AamConfig, AamController, AamMode, ControlError, NormalAlignment, NormalEstimate, SafetyCheck,
+    SubgoalConfig, SubgoalExecutor, SubgoalStatus,
 };
 use tonav_core::{BaseTwist, CameraIntrinsics, NavStep, TargetEstimate, TimeDelta, Timestamp};
 
@@ -684,4 +684,232 @@ mod safety {
         ));
         assert!(out.twist.vx_m_s <= 1.5 * 0.01 + 1e-6);
     }
+}
+
+/// What an aligned approach reached.
+#[derive(Clone, Copy, Debug)]
+struct AlignedRun {
+    ready_after_s: Option<f64>,
+    left_ready: bool,
+    final_mode: AamMode,
+    /// Camera's offset from the normal line at the end, m.
+    lateral_m: f64,
+    /// Base heading from the face's inward normal at the end, rad.
+    yaw_rad: f64,
+    /// Camera-to-target distance along the normal minus `d*` at the end, m.
+    stand_off_m: f64,
+    /// Closest the camera came to the face plane, along the normal, m.
+    min_along_normal_m: f64,
+    /// Largest |vy| seen while the normal was withheld, m/s, and at the end of the gap.
+    vy_in_gap: (f64, f64),
+}
+
+/// The approach tolerances a manipulation asks for: the stand-off within 1.5 cm (the
+/// paper's defaults admit 3 cm), the rest default.
+fn manipulation_config() -> AamConfig {
+    AamConfig {
+        ready_enter_ed_m: 0.015,
+        ready_exit_ed_m: 0.03,
+        ..AamConfig::default()
+    }
+}
+
+/// The object: target point at the world origin (0.25 m up), its face normal along world
+/// -x (the normal line is the x axis). The holonomic base starts with its camera at
+/// `(-dist, offset)` and its heading `heading_rad` off the inward normal (+x). The
+/// controller gets the true target and normal (plus bounded noise); during
+/// `[gap.0, gap.1)` s the normal is reported unreliable.
+fn run_aligned(
+    dist: f64,
+    offset: f64,
+    heading_rad: f64,
+    noise: Option<u64>,
+    gap: (f64, f64),
+    seconds: f64,
+) -> AlignedRun {
+    let k = CameraIntrinsics::new(600.0, 600.0, 320.0, 240.0, 640, 480).unwrap();
+    let extrinsic = base_from_camera();
+    let mut aam = AamController::with_alignment(
+        manipulation_config(),
+        NormalAlignment::default(),
+        k,
+        extrinsic,
+    )
+    .unwrap();
+    let cam_x = extrinsic.translation.vector.x;
+    let mut robot = Unicycle {
+        x: -dist - cam_x * heading_rad.cos(),
+        y: offset - cam_x * heading_rad.sin(),
+        yaw: heading_rad,
+    };
+    let target_world = Point3::new(0.0, 0.0, 0.25);
+    let normal_world = -Vector3::x();
+    let mut noise = noise.map(Noise);
+    let mut now = Timestamp::from_nanos(5_000_000_000);
+    let dt = DT_NS as f64 / 1e9;
+    let d_star = aam.config().stand_off_m;
+    let mut run = AlignedRun {
+        ready_after_s: None,
+        left_ready: false,
+        final_mode: aam.mode(),
+        lateral_m: f64::NAN,
+        yaw_rad: f64::NAN,
+        stand_off_m: f64::NAN,
+        min_along_normal_m: f64::INFINITY,
+        vy_in_gap: (0.0, 0.0),
+    };
+    for i in 0..(seconds / dt) as usize {
+        let t_s = i as f64 * dt;
+        let world_from_camera = robot.world_from_base() * extrinsic;
+        let cam = world_from_camera.translation.vector;
+        run.min_along_normal_m = run.min_along_normal_m.min(-cam.x);
+        let camera_from_world = world_from_camera.inverse();
+        let mut p = camera_from_world * target_world;
+        let mut n = camera_from_world.rotation * normal_world;
+        if let Some(nz) = noise.as_mut() {
+            p.x += 0.004 * nz.next();
+            p.z += 0.01 * nz.next();
+            n = UnitQuaternion::from_euler_angles(0.0, 0.5f64.to_radians() * nz.next(), 0.0) * n;
+        }
+        let est = TargetEstimate {
+            stamp: now,
+            position_m: p,
+            velocity_m_s: Vector3::zeros(),
+            covariance: Matrix6::identity() * 1e-4,
+            last_measurement: Some(Timestamp::from_nanos(now.as_nanos() - 40_000_000)),
+        };
+        let in_gap = t_s >= gap.0 && t_s < gap.1;
+        let normal = NormalEstimate::new(Unit::new_unchecked(n), !in_gap);
+        let out = aam.step_with_normal(now, Some(&est), Some(&normal), SafetyCheck::Clear);
+        if in_gap {
+            run.vy_in_gap.0 = run.vy_in_gap.0.max(out.twist.vy_m_s.abs());
+            run.vy_in_gap.1 = out.twist.vy_m_s.abs();
+        }
+        if run.final_mode == AamMode::Ready && out.mode != AamMode::Ready {
+            run.left_ready = true;
+        }
+        if out.mode == AamMode::Ready && run.ready_after_s.is_none() {
+            run.ready_after_s = Some(t_s);
+        }
+        run.final_mode = out.mode;
+        robot.step(&out.twist, dt);
+        now = Timestamp::from_nanos(now.as_nanos() + DT_NS);
+    }
+    let cam = (robot.world_from_base() * extrinsic).translation.vector;
+    run.lateral_m = cam.y;
+    run.yaw_rad = robot.yaw;
+    run.stand_off_m = -cam.x - d_star;
+    run
+}
+
+/// Whether the target is comfortably in the image at the start (`|e_u| < 0.8`).
+fn in_view(dist: f64, offset: f64, heading_rad: f64) -> bool {
+    // Bearing of the target from the camera, in the base frame.
+    let bearing = f64::atan2(-offset, dist) - heading_rad;
+    (600.0 * bearing.tan() / 320.0).abs() < 0.8 && bearing.abs() < 1.0
+}
+
+/// Over a grid of starts 15–45° off the normal and up to ±0.3 m aside (those with the
+/// target in view), the aligned approach reaches `Ready` and stays there, within 2 cm of
+/// the normal line, 2° of the normal and 1.5 cm of the stand-off (with
+/// [`manipulation_config`]); it never gets closer than 3 cm inside `d*`. Run with `--nocapture` for the figures.
+#[test]
+fn aligned_approach_reaches_ready_on_the_normal_from_many_starts() {
+    let d_star = manipulation_config().stand_off_m;
+    let (mut n, mut worst_lat, mut worst_yaw, mut worst_d, mut worst_t) =
+        (0, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    let mut sum_t = 0.0;
+    let mut min_clearance = f64::INFINITY;
+    for dist in [1.0, 1.25, 1.5, 1.75, 2.0] {
+        for offset in [-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3] {
+            for step in 0..14 {
+                let deg = if step < 7 {
+                    15.0 + 5.0 * f64::from(step)
+                } else {
+                    -15.0 - 5.0 * f64::from(step - 7)
+                };
+                let heading = f64::to_radians(deg);
+                if !in_view(dist, offset, heading) {
+                    continue;
+                }
+                let run = run_aligned(dist, offset, heading, None, (-1.0, -1.0), 40.0);
+                let label = format!("start {dist} m, {offset:+} m, {deg:+}°: {run:?}");
+                assert_eq!(run.final_mode, AamMode::Ready, "{label}");
+                assert!(!run.left_ready, "{label}");
+                assert!(run.lateral_m.abs() <= 0.02, "{label}");
+                assert!(run.yaw_rad.abs() <= 2f64.to_radians(), "{label}");
+                assert!(run.stand_off_m.abs() <= 0.015, "{label}");
+                assert!(run.min_along_normal_m > d_star - 0.03, "{label}");
+                n += 1;
+                let t = run.ready_after_s.unwrap();
+                sum_t += t;
+                worst_t = worst_t.max(t);
+                worst_lat = worst_lat.max(run.lateral_m.abs());
+                worst_yaw = worst_yaw.max(run.yaw_rad.abs());
+                worst_d = worst_d.max(run.stand_off_m.abs());
+                min_clearance = min_clearance.min(run.min_along_normal_m - d_star);
+            }
+        }
+    }
+    assert!(n >= 100, "only {n} starts had the target in view");
+    println!(
+        "aligned approach, {n} starts: all Ready; worst |lateral| {:.1} mm, |yaw| {:.2}°, |stand-off| {:.1} mm; \
+         time to Ready mean {:.1} s, worst {:.1} s; closest {:.1} mm from d*",
+        worst_lat * 1e3,
+        worst_yaw.to_degrees(),
+        worst_d * 1e3,
+        sum_t / f64::from(n),
+        worst_t,
+        min_clearance * 1e3
+    );
+}
+
+/// The same with bounded noise on every tick (±4 mm lateral, ±1 cm depth on the target,
+/// ±0.5° on the normal): still `Ready` without leaving it.
+#[test]
+fn aligned_approach_under_bounded_noise() {
+    for (seed, (dist, offset, deg)) in [
+        (1.5, 0.3, -30.0),
+        (1.2, -0.3, 20.0),
+        (2.0, 0.1, -25.0),
+        (1.0, -0.2, 15.0),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        assert!(in_view(dist, offset, f64::to_radians(deg)));
+        let run = run_aligned(
+            dist,
+            offset,
+            f64::to_radians(deg),
+            Some(0x9e37_79b9 + seed as u64),
+            (-1.0, -1.0),
+            40.0,
+        );
+        let label = format!("seed {seed}: {run:?}");
+        assert_eq!(run.final_mode, AamMode::Ready, "{label}");
+        assert!(!run.left_ready, "{label}");
+        assert!(
+            run.lateral_m.abs() <= 0.02 && run.yaw_rad.abs() <= 2f64.to_radians(),
+            "{label}"
+        );
+        assert!(run.stand_off_m.abs() <= 0.02, "{label}");
+    }
+}
+
+/// The normal is reported unreliable for 3 s in the middle of the approach: the lateral
+/// speed ramps to zero within its acceleration limit and stays zero, `Ready` waits for
+/// the normal, and the approach then completes.
+#[test]
+fn aligned_approach_survives_a_lost_normal() {
+    let run = run_aligned(1.5, 0.3, f64::to_radians(-30.0), None, (1.5, 4.5), 40.0);
+    let a = NormalAlignment::default();
+    assert!(run.vy_in_gap.0 <= a.max_lateral_m_s + 1e-12);
+    assert_eq!(run.vy_in_gap.1, 0.0, "{run:?}");
+    assert!(run.ready_after_s.is_some_and(|t| t > 4.5), "{run:?}");
+    assert_eq!(run.final_mode, AamMode::Ready);
+    assert!(
+        run.lateral_m.abs() <= 0.02 && run.yaw_rad.abs() <= 2f64.to_radians(),
+        "{run:?}"
+    );
 }
