@@ -4,10 +4,11 @@
 //! thread allocates meanwhile.
 #![allow(clippy::unwrap_used)]
 
-use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use tonav_control::{
     AamConfig, AamController, ImpedanceController, ImpedanceGains, ImpedanceReference, MitRanges,
-    SafetyCheck, SubgoalConfig, SubgoalExecutor, VelocityReference, VelocityReferenceConfig,
+    NormalAlignment, NormalEstimate, SafetyCheck, SubgoalConfig, SubgoalExecutor,
+    VelocityReference, VelocityReferenceConfig,
 };
 use tonav_core::{
     CameraIntrinsics, JointLimits, JointState, JointVector, NavStep, TargetEstimate, Timestamp,
@@ -86,6 +87,49 @@ fn control_rate_paths_do_not_allocate() {
     });
     assert!(modes.is_some());
     assert_eq!(n, 0, "AAM step allocated");
+
+    // AAM with the face-normal alignment: reliable, unreliable, missing and unusable
+    // normals, and a safe stop.
+    let mut aligned = AamController::with_alignment(
+        AamConfig::default(),
+        NormalAlignment::default(),
+        k,
+        Isometry3::from_parts(Translation3::new(0.3, 0.0, 0.2), rot),
+    )
+    .unwrap();
+    let facing = NormalEstimate::new(
+        Unit::try_new(Vector3::new(0.3, 0.0, -0.95), 1e-9).unwrap(),
+        true,
+    );
+    let table_top = NormalEstimate::new(Unit::new_unchecked(-Vector3::y()), true);
+    let (lateral, n) = count(|| {
+        let mut lateral = 0.0f64;
+        for i in 1..400u64 {
+            let now = Timestamp::from_nanos(1_000_000_000 + i * 4_545_455);
+            let est = TargetEstimate {
+                stamp: now,
+                position_m: Point3::new(0.02, 0.0, 1.5),
+                velocity_m_s: Vector3::zeros(),
+                covariance: Matrix6::identity() * if i % 97 == 0 { 1.0 } else { 1e-4 },
+                last_measurement: Some(now),
+            };
+            let normal = match i % 10 {
+                0 => None,
+                1 => Some(NormalEstimate {
+                    reliable: false,
+                    ..facing
+                }),
+                2 => Some(table_top),
+                _ => Some(facing),
+            };
+            let out =
+                aligned.step_with_normal(now, Some(&est), normal.as_ref(), SafetyCheck::Clear);
+            lateral = lateral.max(out.twist.vy_m_s.abs());
+        }
+        lateral
+    });
+    assert!(lateral > 0.0, "the lateral axis was never exercised");
+    assert_eq!(n, 0, "aligned AAM step allocated");
 
     // Sub-goal executor: start and update.
     let mut exec = SubgoalExecutor::new(SubgoalConfig::default()).unwrap();
