@@ -637,6 +637,35 @@ fn approach_tick() -> impl Strategy<Value = Tick> {
     })
 }
 
+/// A tick near the goal: the target and normal held at a per-case pose (`x_m`, `z_m`,
+/// `yaw_rad` of the normal about the camera's vertical axis) with a little jitter, the
+/// estimate mostly fresh and certain, the normal mostly reliable, so that `Ready` is
+/// reached in many cases and missed in others.
+fn near_goal(
+    t: &Tick,
+    nt: &NormalTick,
+    (x_m, z_m, yaw_rad): (f64, f64, f64),
+    clean: bool,
+) -> (Tick, NormalTick) {
+    let mut t = t.clone();
+    let mut nt = nt.clone();
+    t.p = (x_m + 0.002 * nt.tilt, 0.0, z_m + 0.002 * nt.yaw);
+    nt.yaw = yaw_rad + 0.003 * nt.tilt;
+    nt.tilt *= 0.01;
+    nt.any = None;
+    if clean {
+        t.dt_ns = t.dt_ns.clamp(1_000_000, 20_000_000);
+        t.sigma2 = 1e-5;
+        t.meas_age_ms = 10;
+        t.est_age_ms = 0;
+        t.violated = false;
+        t.present = true;
+        nt.reliable = true;
+        nt.present = true;
+    }
+    (t, nt)
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(512))]
 
@@ -707,19 +736,25 @@ proptest! {
     }
 
     /// `Ready` with the alignment on is only entered from a step whose reliable normal
-    /// puts the heading and lateral errors inside their entry tolerances.
+    /// puts the heading and lateral errors inside their entry tolerances (ticks near the
+    /// goal, so that `Ready` is often reached).
     #[test]
     fn aligned_ready_needs_heading_and_lateral(
-        ticks in proptest::collection::vec((approach_tick(), normal_tick()), 1..300),
+        pose in (-0.012f64..0.012, 0.42f64..0.46, -0.06f64..0.06),
+        withheld in proptest::bool::weighted(0.25),
+        ticks in proptest::collection::vec((tick(), normal_tick(), proptest::bool::weighted(0.99)), 1..400),
     ) {
         let a = NormalAlignment::default();
         let mut ctl = aligned_aam(a);
         let mut now = Timestamp::from_nanos(10_000_000_000);
         let mut prev_mode = ctl.mode();
-        for (t, nt) in &ticks {
+        for (t, nt, clean) in &ticks {
+            let (t, mut nt) = near_goal(t, nt, pose, *clean);
+            // In some cases the normal is never reliable (the filter has not converged).
+            nt.reliable &= !withheld;
             now = now.saturating_add(TimeDelta::from_nanos(t.dt_ns));
-            let est = estimate_at(now, t);
-            let out = ctl.step_with_normal(now, t.present.then_some(&est), normal_at(nt).as_ref(), SafetyCheck::violated_if(t.violated));
+            let est = estimate_at(now, &t);
+            let out = ctl.step_with_normal(now, t.present.then_some(&est), normal_at(&nt).as_ref(), SafetyCheck::violated_if(t.violated));
             if out.mode == AamMode::Ready && prev_mode != AamMode::Ready {
                 let e = out.alignment.errors().copied();
                 prop_assert!(e.is_some(), "entered Ready with {:?}", out.alignment);
