@@ -184,7 +184,9 @@ impl SafetyCheck {
 /// `Align` (yaw only) → `Approach` once `|e_u| < align_exit_eu`; back to `Align` if
 /// `|e_u| > align_enter_eu`. `Approach` → `Ready` after both errors stay inside the entry
 /// tolerances for `ready_dwell`; `Ready` → `Approach` only past the wider exit
-/// tolerances. Any mode → `SafeStop` when perception is unreliable or a safety
+/// tolerances (with the face-normal alignment, also the heading and lateral ones:
+/// [`AamController::step_with_normal`]). Any mode → `SafeStop` when perception is
+/// unreliable or a safety
 /// constraint is violated; `SafeStop` → `Align` once every check passes again.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -193,7 +195,9 @@ pub enum AamMode {
     Align,
     /// Driving towards the stand-off distance while keeping the target centred.
     Approach,
-    /// Manipulation-ready: both errors within tolerance for the dwell time.
+    /// Manipulation-ready: both errors (with the face-normal alignment: all four, the
+    /// heading and lateral errors from a reliable normal) within tolerance for the dwell
+    /// time.
     Ready,
     /// Stopped, with the reason.
     SafeStop(SafeStopReason),
