@@ -123,6 +123,7 @@ fn cli() -> Command {
                         .help("Worker threads for --ablate (default: all cores)"),
                 )
                 .arg(ablate::condition_arg())
+                .arg(ablate::perturb_arg())
                 .arg(
                     Arg::new("quiet")
                         .long("quiet")
@@ -343,6 +344,15 @@ fn sim(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, MissionError> {
         return Ok(finished);
     }
     let quiet = m.get_flag("quiet");
+    let perturb = ablate::perturbation(m);
+    let config = match perturb {
+        Some(condition) => {
+            let mut config = config;
+            condition.configure(&mut config);
+            config
+        }
+        None => config,
+    };
     let options = SimRunOptions {
         seed: m.get_one::<u64>("seed").copied(),
         record_trace: m.get_one::<String>("plot").is_some(),
@@ -380,6 +390,13 @@ fn sim(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, MissionError> {
     let mut reports: Vec<MissionReport> = Vec::new();
     let mut output_errors: Vec<MissionError> = Vec::new();
     for scenario in scenarios(m)? {
+        let scenario = match perturb {
+            Some(condition) => {
+                let seed = options.seed.unwrap_or(scenario.seed);
+                condition.perturbed(&scenario, seed)?
+            }
+            None => scenario,
+        };
         let mut options = options.clone();
         let planner_line = match &model {
             None => {

@@ -17,7 +17,7 @@
 #   EPISODES  demonstrations per task and mode (default 40)
 #   STEPS     training steps per policy (default 2000)
 #   BATCH     batch size (default 8)
-#   LR        learning rate, transformer and backbone (default 5e-4)
+#   LR        learning rate, transformer and backbone (default 1e-4)
 #   SEEDS     evaluation seeds per policy (default 20)
 #   LATENCY_MS  the inference latency charged per chunk in simulated time (default 40)
 #   DEVICE    cpu or cuda (default cpu)
@@ -42,7 +42,7 @@ VARIANTS="${VARIANTS:-act_velocity:coupled act:coupled act_velocity:position_onl
 EPISODES="${EPISODES:-40}"
 STEPS="${STEPS:-2000}"
 BATCH="${BATCH:-8}"
-LR="${LR:-5e-4}"
+LR="${LR:-1e-4}"
 SEEDS="${SEEDS:-20}"
 LATENCY_MS="${LATENCY_MS:-40}"
 DEVICE="${DEVICE:-cpu}"
@@ -95,7 +95,7 @@ for task in $TASKS; do
                 --policy.n_encoder_layers=2 --policy.n_decoder_layers=1 --policy.latent_dim=16 \
                 --policy.optimizer_lr="$LR" --policy.optimizer_lr_backbone="$LR" \
                 --batch_size="$BATCH" --steps="$STEPS" --save_freq="$STEPS" --log_freq=100 \
-                --num_workers=0 --seed=1000 --output_dir="$run" 2>&1 | grep -E "step:|Error|error" || true
+                --num_workers=0 --seed=1000 --output_dir="$run" 2>&1 | stdbuf -oL tr "\r" "\n" | grep --line-buffered -E "step:|Error|error" || true
             [ -f "$ckpt/model.safetensors" ] || { echo "table2.sh: training $run failed" >&2; exit 1; }
             train_s=$(($(date +%s) - start))
             echo "$train_s" >"$run/train_seconds"

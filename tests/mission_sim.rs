@@ -127,6 +127,9 @@ fn drawer_succeeds_and_report_has_the_documented_json_schema() {
     let m = old["manipulation"].as_object_mut().unwrap();
     m.remove("chunks_rejected_by_reason");
     m.remove("first_rejection");
+    let p = old["perception"].as_object_mut().unwrap();
+    p.remove("normals_fused");
+    p.remove("normals_unusable");
     let back: MissionReport = serde_json::from_value(old).unwrap();
     assert_eq!(back, r);
     // Round trip.

@@ -11,6 +11,10 @@ use tonav::mission::ablation::{AblationCondition, AblationVariant, run_cell};
 use tonav::mission::{MissionConfig, MissionReport};
 use tonav::sim::Scenario;
 
+/// The pose a manipulation needs at Ready (issue 19): |lateral| <= 2 cm, |yaw| <= 2°,
+/// |stand-off| <= 1.5 cm against the manipulation-ready pose.
+const POSE_TOLERANCE: (f64, f64, f64) = (0.02, 2.0 * std::f64::consts::PI / 180.0, 0.015);
+
 /// What one (condition, variant, task) cell collected over its seeds.
 #[derive(Clone, Default)]
 struct Cell {
@@ -23,6 +27,12 @@ struct Cell {
     errors: u32,
     /// Sum of |lateral error| at the end over the runs that reached Ready, m.
     lateral_sum_m: f64,
+    /// Sum of |yaw error| at the end over the runs that reached Ready, rad.
+    yaw_sum_rad: f64,
+    /// Sum of |stand-off error| at the end over the runs that reached Ready, m.
+    stand_off_sum_m: f64,
+    /// Runs that reached Ready within the manipulation tolerance ([`POSE_TOLERANCE`]).
+    pose_ok: u32,
     /// Sum of the time to Ready over the runs that reached it, s.
     ready_time_sum_s: f64,
     safe_stops: u32,
@@ -53,6 +63,14 @@ impl Cell {
         if r.navigation_success {
             if let Some(e) = r.final_pose_error {
                 self.lateral_sum_m += e.lateral_error_m.abs();
+                self.yaw_sum_rad += e.yaw_error_rad.abs();
+                self.stand_off_sum_m += e.stand_off_error_m.abs();
+                let (lateral, yaw, stand_off) = POSE_TOLERANCE;
+                self.pose_ok += u32::from(
+                    e.lateral_error_m.abs() <= lateral
+                        && e.yaw_error_rad.abs() <= yaw
+                        && e.stand_off_error_m.abs() <= stand_off,
+                );
             }
             self.ready_time_sum_s += r.time_to_ready_s.unwrap_or(0.0);
         }
@@ -75,6 +93,9 @@ impl Cell {
         self.collisions += o.collisions;
         self.errors += o.errors;
         self.lateral_sum_m += o.lateral_sum_m;
+        self.yaw_sum_rad += o.yaw_sum_rad;
+        self.stand_off_sum_m += o.stand_off_sum_m;
+        self.pose_ok += o.pose_ok;
         self.ready_time_sum_s += o.ready_time_sum_s;
         self.safe_stops += o.safe_stops;
         self.gated += o.gated;
@@ -100,12 +121,40 @@ fn mean(sum: f64, n: u32) -> String {
 pub(crate) fn condition_arg() -> Arg {
     Arg::new("condition")
         .long("condition")
-        .value_parser(["hard", "all", "nominal", "latency", "obstacle", "contact"])
+        .value_parser([
+            "hard",
+            "all",
+            "nominal",
+            "latency",
+            "obstacle",
+            "contact",
+            "off_normal",
+        ])
         .default_value("hard")
         .help(
             "Ablation conditions: hard = latency, obstacle and contact (each with the \
-             variants it separates); all = nominal too (every variant on the unchanged scenarios)",
+             variants it separates); all = nominal (every variant on the unchanged \
+             scenarios) and off_normal too",
         )
+}
+
+/// `--perturb`: one condition's perturbation for a plain `tonav sim` run.
+pub(crate) fn perturb_arg() -> Arg {
+    Arg::new("perturb")
+        .long("perturb")
+        .value_name("CONDITION")
+        .value_parser(AblationCondition::ALL.map(AblationCondition::name))
+        .conflicts_with("ablate")
+        .help(
+            "Run under this --ablate condition (its perturbation of the scenario, drawn \
+             from --seed, and its configuration changes): one ablation run, with the log",
+        )
+}
+
+/// The condition `--perturb` names.
+pub(crate) fn perturbation(m: &ArgMatches) -> Option<AblationCondition> {
+    m.get_one::<String>("perturb")
+        .and_then(|n| AblationCondition::from_name(n))
 }
 
 /// The conditions `--condition` names.
@@ -197,7 +246,7 @@ pub(crate) fn ablate(
     let cells = cells.into_inner().unwrap_or_default();
     let names: Vec<String> = scenarios.iter().map(|s| s.name.clone()).collect();
     type Pick = fn(&Cell) -> String;
-    let tables: [(&str, Pick); 9] = [
+    let tables: [(&str, Pick); 12] = [
         ("Table I (navigation SR): Ready reached", |c| {
             format!("{}/{}", c.ready, c.runs)
         }),
@@ -210,6 +259,18 @@ pub(crate) fn ablate(
         (
             "mean |lateral error| at the end of runs that reached Ready, m",
             |c| mean(c.lateral_sum_m, c.ready),
+        ),
+        (
+            "mean |yaw error| at the end of runs that reached Ready, deg",
+            |c| mean(c.yaw_sum_rad.to_degrees(), c.ready),
+        ),
+        (
+            "mean |stand-off error| at the end of runs that reached Ready, m",
+            |c| mean(c.stand_off_sum_m, c.ready),
+        ),
+        (
+            "Ready within |lateral| <= 2 cm, |yaw| <= 2 deg, |stand-off| <= 1.5 cm",
+            |c| format!("{}/{}", c.pose_ok, c.runs),
         ),
         ("mean time to Ready, s", |c| {
             mean(c.ready_time_sum_s, c.ready)

@@ -15,6 +15,7 @@
 //! | `latency`  | segmentation 300 ± 80 ms (at least 150 ms) with three 1 s spikes of +350 ms, a hand-over 10–20° off the target, a faster approach (0.45 m/s, 0.8 rad/s, yaw gain 1.2 rad/s) | full, `Transform`, uncompensated |
 //! | `obstacle` | a 0.12 × 0.12 × 1.0 m post on the approach path, up to 5 cm off its axis | full, safety filter off |
 //! | `contact`  | the demonstration played 2x faster, the object's resistance (mass, friction, damping, spring) doubled | full, kd = 0 |
+//! | `off_normal` | the approach takes over 15–45° off the object's normal and up to 0.3 m aside of that ray ([`OffNormalHandover`]) | full (the paper's AAM), with face-normal alignment |
 //!
 //! ```no_run
 //! use tonav::sim::Scenario;
@@ -31,7 +32,8 @@
 
 use std::sync::atomic::AtomicBool;
 
-use tonav_sim::perturb::{ApproachObstacle, Perturbation, RandomLatencySpikes};
+use tonav_control::NormalAlignment;
+use tonav_sim::perturb::{ApproachObstacle, OffNormalHandover, Perturbation, RandomLatencySpikes};
 use tonav_sim::{LatencyDistribution, Scenario};
 
 use super::sim::{SimRun, SimRunOptions, run_scenario};
@@ -52,16 +54,20 @@ pub enum AblationVariant {
     /// The impedance law without its velocity term (kd = 0, no `qd_ref`): the paper's
     /// position-only baseline.
     PositionOnly,
+    /// The approach also aligns the base with the object's face normal
+    /// (`[approach.alignment]` with its defaults).
+    NormalAligned,
 }
 
 impl AblationVariant {
     /// Every variant.
-    pub const ALL: [Self; 5] = [
+    pub const ALL: [Self; 6] = [
         Self::Full,
         Self::DelayTransform,
         Self::DelayUncompensated,
         Self::SafetyOff,
         Self::PositionOnly,
+        Self::NormalAligned,
     ];
 
     /// The row label.
@@ -73,6 +79,7 @@ impl AblationVariant {
             Self::DelayUncompensated => "delay: uncompensated",
             Self::SafetyOff => "safety filter off",
             Self::PositionOnly => "impedance kd = 0 (position only)",
+            Self::NormalAligned => "with face-normal alignment",
         }
     }
 
@@ -87,6 +94,7 @@ impl AblationVariant {
                 config.manipulation.kd = Some(0.0);
                 config.manipulation.velocity_term = false;
             }
+            Self::NormalAligned => config.approach.alignment = Some(NormalAlignment::default()),
         }
     }
 }
@@ -102,11 +110,19 @@ pub enum AblationCondition {
     Obstacle,
     /// Faster demonstrations against stiffer objects.
     Contact,
+    /// The approach takes over off the object's face normal.
+    OffNormal,
 }
 
 impl AblationCondition {
     /// Every condition.
-    pub const ALL: [Self; 4] = [Self::Nominal, Self::Latency, Self::Obstacle, Self::Contact];
+    pub const ALL: [Self; 5] = [
+        Self::Nominal,
+        Self::Latency,
+        Self::Obstacle,
+        Self::Contact,
+        Self::OffNormal,
+    ];
 
     /// The short name (`--condition NAME`).
     #[must_use]
@@ -116,6 +132,7 @@ impl AblationCondition {
             Self::Latency => "latency",
             Self::Obstacle => "obstacle",
             Self::Contact => "contact",
+            Self::OffNormal => "off_normal",
         }
     }
 
@@ -142,6 +159,10 @@ impl AblationCondition {
                 "demonstration played 2x faster; object resistance x2 (drawer mass, friction, \
                  damping; switch spring; lid mass, hinge damping)"
             }
+            Self::OffNormal => {
+                "the approach takes over 15-45 deg off the object's face normal (random side), \
+                 shifted up to 0.3 m across that ray, facing the object"
+            }
         }
     }
 
@@ -154,6 +175,7 @@ impl AblationCondition {
             Self::Latency => &[V::Full, V::DelayTransform, V::DelayUncompensated],
             Self::Obstacle => &[V::Full, V::SafetyOff],
             Self::Contact => &[V::Full, V::PositionOnly],
+            Self::OffNormal => &[V::Full, V::NormalAligned],
         }
     }
 
@@ -186,7 +208,24 @@ impl AblationCondition {
                 object_resistance_factor: Some(2.0),
                 ..Perturbation::default()
             },
+            Self::OffNormal => Perturbation {
+                off_normal_handover: Some(OffNormalHandover::default()),
+                ..Perturbation::default()
+            },
         }
+    }
+
+    /// `scenario` with seed `seed` and this condition's perturbation drawn from it.
+    ///
+    /// # Errors
+    /// [`MissionError::Device`] if the perturbed scenario is invalid.
+    pub fn perturbed(self, scenario: &Scenario, seed: u64) -> Result<Scenario, MissionError> {
+        let mut scenario = scenario.clone();
+        scenario.seed = seed;
+        self.perturbation()
+            .apply(&mut scenario)
+            .map_err(|e| MissionError::device("simulator", &e))?;
+        Ok(scenario)
     }
 
     /// The configuration changes of the condition (before the variant's).
@@ -200,13 +239,31 @@ impl AblationCondition {
     }
 }
 
-/// Runs one ablation cell: `scenario` with seed `seed` under `condition`, with `base`
-/// changed by the condition and then by `variant`. Setting `interrupt` (Ctrl-C) stops
-/// the mission at its next tick, as in [`run_scenario`].
+/// The scenario and configuration of one ablation cell: `scenario` with seed `seed`
+/// perturbed by `condition`, `base` changed by the condition and then by `variant`
+/// (`tonav sim --perturb` runs one of these with the demonstrator, as a plain run).
 ///
 /// # Errors
-/// [`MissionError::Device`] if the perturbed scenario is invalid, and as
-/// [`run_scenario`].
+/// [`MissionError::Device`] if the perturbed scenario is invalid.
+pub fn prepare_cell(
+    scenario: &Scenario,
+    base: &MissionConfig,
+    condition: AblationCondition,
+    variant: AblationVariant,
+    seed: u64,
+) -> Result<(Scenario, MissionConfig), MissionError> {
+    let scenario = condition.perturbed(scenario, seed)?;
+    let mut config = base.clone();
+    condition.configure(&mut config);
+    variant.apply(&mut config);
+    Ok((scenario, config))
+}
+
+/// Runs one ablation cell ([`prepare_cell`]) with seed `seed`. Setting `interrupt`
+/// (Ctrl-C) stops the mission at its next tick, as in [`run_scenario`].
+///
+/// # Errors
+/// As [`prepare_cell`] and [`run_scenario`].
 pub fn run_cell(
     scenario: &Scenario,
     base: &MissionConfig,
@@ -215,15 +272,7 @@ pub fn run_cell(
     seed: u64,
     interrupt: &AtomicBool,
 ) -> Result<SimRun, MissionError> {
-    let mut scenario = scenario.clone();
-    scenario.seed = seed;
-    condition
-        .perturbation()
-        .apply(&mut scenario)
-        .map_err(|e| MissionError::device("simulator", &e))?;
-    let mut config = base.clone();
-    condition.configure(&mut config);
-    variant.apply(&mut config);
+    let (scenario, config) = prepare_cell(scenario, base, condition, variant, seed)?;
     let options = SimRunOptions {
         seed: Some(seed),
         record_trace: false,

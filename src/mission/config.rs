@@ -8,7 +8,8 @@
 
 use serde::{Deserialize, Serialize};
 use tonav_control::{
-    AamConfig, ImpedanceGains, ImpedanceMode, MitRanges, SafetyFilterConfig, SubgoalConfig,
+    AamConfig, ImpedanceGains, ImpedanceMode, MitRanges, NormalAlignment, SafetyFilterConfig,
+    SubgoalConfig,
 };
 use tonav_core::{JointVector, TimeDelta};
 use tonav_filter::{DelayMode, FilterConfig};
@@ -295,6 +296,12 @@ pub struct ApproachSettings {
     pub stall_window_s: f64,
     /// See `stall_window_s`, m. Default 0.02.
     pub stall_min_progress_m: f64,
+    /// The `[approach.alignment]` section: with it, the approach also turns the base
+    /// onto the object's front-face normal (estimated from the mask's depth) and centres
+    /// it on the normal line ([`NormalAlignment`]'s fields and defaults; angles in rad).
+    /// Absent (the default): the paper's controller, which ends wherever the line of
+    /// sight does.
+    pub alignment: Option<NormalAlignment>,
 }
 
 impl Default for ApproachSettings {
@@ -327,6 +334,7 @@ impl Default for ApproachSettings {
             max_safe_stop_s: 4.0,
             stall_window_s: 3.0,
             stall_min_progress_m: 0.02,
+            alignment: None,
         }
     }
 }
@@ -385,6 +393,10 @@ impl ApproachSettings {
         };
         c.validate()
             .map_err(|e| MissionError::config("approach", e.to_string()))?;
+        if let Some(a) = &self.alignment {
+            a.validate_for(&c)
+                .map_err(|e| MissionError::config("approach.alignment", e.to_string()))?;
+        }
         Ok(c)
     }
 }

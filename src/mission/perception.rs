@@ -1,7 +1,8 @@
 //! The mission's perception front end: the depth of recent frames kept until the
 //! segmenter answers for them, the depth-cloud obstacles for the safety filter (with the
 //! [`ObstacleMemory`] of those that left the view), and a late mask turned into the
-//! estimator's observation of the target.
+//! estimator's observation of the target and, when the approach aligns with the face,
+//! into a robust plane fit of the face's normal.
 //!
 //! It owns no device and no estimator: the mission loop hands it each frame and each
 //! answer, fuses what it returns and counts the outcomes.
@@ -9,11 +10,13 @@
 use std::collections::VecDeque;
 
 use tonav_control::{Footprint, Obstacle, nearest_points_as_obstacles};
-use tonav_core::nalgebra::{Point2, Point3};
+use tonav_core::nalgebra::{Point2, Point3, Vector3};
 use tonav_core::{
     CameraIntrinsics, DepthImage, DepthRange, Mask, MaskObservation, Pose3, Timestamp,
 };
-use tonav_filter::PointObservation;
+use tonav_filter::{
+    FilterError, NormalObservation, PlaneFit, PlaneFitConfig, PlaneFitter, PointObservation,
+};
 use tonav_hw::RgbdFrame;
 
 use super::obstacle_memory::{FrameView, ObstacleMemory};
@@ -21,6 +24,10 @@ use super::{MissionError, PerceptionSettings};
 
 /// The latest camera frames' depth, kept until the segmenter answers for them.
 pub(crate) const DEPTH_FRAMES: usize = 24;
+
+/// At most this many of a mask's depth pixels go into its plane fit (a regular
+/// subsample of the mask): the fit's cost grows with them, its accuracy barely.
+pub(crate) const MAX_PLANE_POINTS: usize = 256;
 
 /// What a camera frame was.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,6 +60,14 @@ pub(crate) struct TargetSighting {
     pub(crate) observation: PointObservation<f64>,
     /// The mask's point in the camera frame, m.
     pub(crate) point_camera_m: [f64; 3],
+    /// The face normal of the mask's depth (a front end built with a plane fit only):
+    /// `Some(Ok)` a fit, `Some(Err)` none (too few points, not planar, seen edge-on).
+    pub(crate) normal: Option<Result<NormalObservation<f64>, FilterError>>,
+    /// The centroid of the face's plane fit in the odometry frame (through the camera's
+    /// odometry pose at capture), m; `None` without a fit or when the mask reaches the
+    /// image's left or right edge (the face is wider than the view, and what is left of
+    /// it follows the camera rather than the face).
+    pub(crate) face_centre_odom: Option<Point3<f64>>,
 }
 
 /// See the module docs.
@@ -65,28 +80,37 @@ pub(crate) struct PerceptionFrontEnd {
     influence_m: f64,
     last_frame: Option<Timestamp>,
     frames_seen: u64,
-    depth_ring: VecDeque<(Timestamp, Vec<f32>)>,
+    /// Capture time, the camera's odometry pose then, and the depth, m.
+    depth_ring: VecDeque<(Timestamp, Pose3, Vec<f32>)>,
     scratch: Vec<f32>,
     obstacles: Vec<Obstacle>,
     clearance_m: f64,
     memory: ObstacleMemory,
+    plane_fitter: Option<PlaneFitter<f64>>,
+    plane_points: Vec<Point3<f64>>,
 }
 
 impl PerceptionFrontEnd {
     /// A front end for a camera with `intrinsics` mounted at `base_from_camera`;
     /// obstacles within `influence_m` of `footprint` are kept for the safety filter.
+    /// With `plane_fit`, each sighting also carries the plane fit of its mask's depth.
     ///
     /// # Errors
-    /// [`MissionError::Config`] for a bad depth range.
+    /// [`MissionError::Config`] for a bad depth range or plane-fit configuration.
     pub(crate) fn new(
         settings: &PerceptionSettings,
         intrinsics: CameraIntrinsics,
         base_from_camera: Pose3,
         footprint: Footprint,
         influence_m: f64,
+        plane_fit: Option<PlaneFitConfig<f64>>,
     ) -> Result<Self, MissionError> {
         let range = DepthRange::new(settings.min_depth_m, settings.max_depth_m)
             .map_err(|e| MissionError::config("perception.min_depth_m", e.to_string()))?;
+        let plane_fitter = plane_fit
+            .map(PlaneFitter::new)
+            .transpose()
+            .map_err(|e| MissionError::config("approach.alignment (plane fit)", e.to_string()))?;
         let (w, h) = intrinsics.size();
         Ok(Self {
             settings: settings.clone(),
@@ -105,6 +129,12 @@ impl PerceptionFrontEnd {
                 settings.obstacle_memory_s,
                 settings.obstacle_memory_range_m,
             ),
+            plane_points: Vec::with_capacity(if plane_fitter.is_some() {
+                MAX_PLANE_POINTS
+            } else {
+                0
+            }),
+            plane_fitter,
         })
     }
 
@@ -138,7 +168,7 @@ impl PerceptionFrontEnd {
         let mut depth = if self.depth_ring.len() >= DEPTH_FRAMES {
             self.depth_ring
                 .pop_front()
-                .map(|(_, b)| b)
+                .map(|(_, _, b)| b)
                 .unwrap_or_default()
         } else {
             Vec::with_capacity(n)
@@ -146,11 +176,12 @@ impl PerceptionFrontEnd {
         depth.clear();
         depth.extend((0..n).map(|i| frame.depth.depth_m(i).map_or(f32::NAN, |d| d as f32)));
         let cloud = self.obstacle_points(&frame.intrinsics, &depth);
+        let world_from_camera = world_from_base * self.base_from_camera;
         let view = FrameView {
             intrinsics: &frame.intrinsics,
             depth_m: &depth,
             range: &self.range,
-            world_from_camera: world_from_base * self.base_from_camera,
+            world_from_camera,
         };
         let points = self
             .memory
@@ -168,7 +199,8 @@ impl PerceptionFrontEnd {
             self.settings.obstacle_max_points,
         )
         .unwrap_or_default();
-        self.depth_ring.push_back((frame.stamp, depth));
+        self.depth_ring
+            .push_back((frame.stamp, world_from_camera, depth));
         let every = u64::from(self.settings.segment_every_frames.max(1));
         FrameOutcome::New {
             submit: self.frames_seen.is_multiple_of(every),
@@ -208,11 +240,12 @@ impl PerceptionFrontEnd {
         mask: Option<&Mask<'_>>,
     ) -> Result<TargetSighting, Unusable> {
         let mask = mask.ok_or(Unusable::NoMask)?;
-        let (_, depth) = self
+        let (_, world_from_camera, depth) = self
             .depth_ring
             .iter()
-            .find(|(t, _)| *t == captured_at)
+            .find(|(t, _, _)| *t == captured_at)
             .ok_or(Unusable::FrameGone)?;
+        let world_from_camera = *world_from_camera;
         let (w, h) = self.intrinsics.size();
         let depth = DepthImage::from_metres(w, h, depth).map_err(|_| Unusable::NoDepth)?;
         let obs = MaskObservation::from_mask(
@@ -234,16 +267,96 @@ impl PerceptionFrontEnd {
         )
         .map_err(|_| Unusable::NoDepth)?;
         let c = obs.point_camera;
+        let cut_at_the_sides = reaches_the_sides(mask);
+        let mut face_centre_odom = None;
+        let normal = self.plane_fitter.as_ref().map(|fitter| {
+            mask_points(
+                mask,
+                &depth,
+                &self.intrinsics,
+                &self.range,
+                &mut self.plane_points,
+            );
+            let fit = fitter.fit(&mut self.plane_points)?;
+            if !cut_at_the_sides {
+                let band_m = fitter.config().inlier_threshold_sigmas * fit.scale_m;
+                face_centre_odom =
+                    area_centroid(&self.plane_points, &fit, band_m).map(|c| world_from_camera * c);
+            }
+            NormalObservation::from_plane_fit(captured_at, &fit)
+        });
         Ok(TargetSighting {
             observation,
             point_camera_m: [c.x, c.y, c.z],
+            normal,
+            face_centre_odom,
         })
+    }
+}
+
+/// The centroid of the face's area: the points within `band_m` of the plane, each
+/// weighted by the area its pixel covers on the plane (`z³ / (f² d)` for a plane at
+/// distance `d`, with `z` the depth along the optical axis: `∝ z³`), so that the near part of a face seen at an angle, which
+/// takes more pixels, does not pull the centre towards it.
+fn area_centroid(points: &[Point3<f64>], fit: &PlaneFit<f64>, band_m: f64) -> Option<Point3<f64>> {
+    let (sum, weight) = points
+        .iter()
+        .filter(|p| fit.signed_distance_m(p).abs() <= band_m)
+        .fold((Vector3::zeros(), 0.0), |(sum, weight), p| {
+            let w = p.z * p.z * p.z;
+            (sum + p.coords * w, weight + w)
+        });
+    (weight > 0.0).then(|| Point3::from(sum / weight))
+}
+
+/// Whether `mask` has a pixel within 2 % of the image's width (at least 3 px) of its left
+/// or right edge: a segmenter's mask of an object cut by the image's edge may stop a
+/// pixel or two short of it (the simulated one erodes some masks by up to 2 px).
+fn reaches_the_sides(mask: &Mask<'_>) -> bool {
+    let w = mask.width() as usize;
+    let margin = (w / 50).max(3).min(w / 2);
+    w > 0
+        && mask.data().chunks_exact(w).any(|row| {
+            row[..margin].iter().any(|&b| b != 0) || row[w - margin..].iter().any(|&b| b != 0)
+        })
+}
+
+/// The camera-frame points of `mask`'s pixels with depth in `range`, at most
+/// [`MAX_PLANE_POINTS`] of them (every `k`-th pixel in both directions, `k` from the
+/// mask's size), into `points`.
+fn mask_points(
+    mask: &Mask<'_>,
+    depth: &DepthImage<'_>,
+    intrinsics: &CameraIntrinsics,
+    range: &DepthRange,
+    points: &mut Vec<Point3<f64>>,
+) {
+    points.clear();
+    let w = mask.width() as usize;
+    // A stride k keeps about count / k² of the pixels.
+    let ratio = mask.count() as f64 / MAX_PLANE_POINTS as f64;
+    let stride = (ratio.sqrt().ceil() as usize).max(1);
+    for (i, _) in mask
+        .data()
+        .iter()
+        .enumerate()
+        .filter(|&(i, &bit)| bit != 0 && (i / w) % stride == 0 && (i % w) % stride == 0)
+    {
+        let Some(d) = depth.depth_m(i).filter(|d| range.contains(*d)) else {
+            continue;
+        };
+        let pixel = Point2::new((i % w) as f64, (i / w) as f64);
+        if let Some(p) = intrinsics.back_project(&pixel, d)
+            && points.len() < MAX_PLANE_POINTS
+        {
+            points.push(p);
+        }
     }
 }
 
 #[cfg(test)]
 pub(super) mod tests {
-    use tonav_core::nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+    use tonav_core::nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
     use tonav_core::{DepthImage, RgbImage};
 
     use super::*;
@@ -273,8 +386,15 @@ pub(super) mod tests {
             Vector3::new(0.35, 0.2, 0.2),
         )
         .unwrap();
-        PerceptionFrontEnd::new(&settings, intrinsics(), base_from_camera(), footprint, 1.0)
-            .unwrap()
+        PerceptionFrontEnd::new(
+            &settings,
+            intrinsics(),
+            base_from_camera(),
+            footprint,
+            1.0,
+            Some(PlaneFitConfig::default()),
+        )
+        .unwrap()
     }
 
     fn frame<'a>(stamp_ms: u64, depth: &'a [f32], color: &'a [u8]) -> RgbdFrame<'a> {
@@ -343,6 +463,108 @@ pub(super) mod tests {
             "{} vs {expected}",
             fe.clearance_m()
         );
+    }
+
+    #[test]
+    fn a_masks_depth_gives_the_faces_normal_towards_the_camera() {
+        let mut fe = front_end(1);
+        let color = vec![0u8; (W * H * 3) as usize];
+        // A face 1.5 m ahead turned 0.3 rad about the camera's y axis; behind the mask's
+        // left columns, a wall 0.6 m further (the background seen past the face's edge).
+        let yaw = 0.3f64;
+        let n = Vector3::new(yaw.sin(), 0.0, -yaw.cos());
+        let p0 = Vector3::new(0.0, 0.0, 1.5);
+        let k = intrinsics();
+        let mut depth = vec![f32::NAN; (W * H) as usize];
+        for v in 0..H {
+            for u in 0..W {
+                let ray = k
+                    .back_project(&Point2::new(f64::from(u), f64::from(v)), 1.0)
+                    .unwrap()
+                    .coords;
+                let z = n.dot(&p0) / n.dot(&ray);
+                depth[(v * W + u) as usize] = (if u < 8 { z + 0.6 } else { z }) as f32;
+            }
+        }
+        fe.on_frame(&frame(0, &depth, &color), &Pose3::identity());
+        let bits: Vec<u8> = (0..W * H)
+            .map(|i| u8::from((6..26).contains(&(i % W))))
+            .collect();
+        let mask = Mask::new(W, H, &bits).unwrap();
+        let s = fe
+            .sighting(Timestamp::from_millis(0).unwrap(), Some(&mask))
+            .unwrap();
+        let obs = s.normal.expect("a front end with a plane fit").unwrap();
+        assert!(
+            obs.normal.angle(&Unit::new_normalize(n)) < 1e-3,
+            "{:?}",
+            obs.normal
+        );
+        // A front end without a plane fit gives no normal.
+        let mut plain = PerceptionFrontEnd::new(
+            &PerceptionSettings::default(),
+            intrinsics(),
+            base_from_camera(),
+            Footprint::cuboid(&Isometry3::identity(), Vector3::new(0.3, 0.2, 0.2)).unwrap(),
+            1.0,
+            None,
+        )
+        .unwrap();
+        plain.on_frame(&frame(0, &depth, &color), &Pose3::identity());
+        let s = plain
+            .sighting(Timestamp::from_millis(0).unwrap(), Some(&mask))
+            .unwrap();
+        assert!(s.normal.is_none());
+    }
+
+    #[test]
+    fn the_faces_centre_is_its_area_centroid_not_its_pixels_mean() {
+        // A 0.6 x 0.4 m face 1.2 m ahead, turned 0.6 rad about the camera's y axis, seen
+        // by a 640 x 480 camera: its near half takes more pixels than its far half.
+        let k = CameraIntrinsics::new(500.0, 500.0, 320.0, 240.0, 640, 480).unwrap();
+        let yaw = 0.6f64;
+        let (n, along) = (
+            Vector3::new(yaw.sin(), 0.0, -yaw.cos()),
+            Vector3::new(yaw.cos(), 0.0, yaw.sin()),
+        );
+        let centre = Point3::new(0.1, 0.05, 1.2);
+        let mut points = Vec::new();
+        for v in (0..480).step_by(4) {
+            for u in (0..640).step_by(4) {
+                let ray = k
+                    .back_project(&Point2::new(f64::from(u), f64::from(v)), 1.0)
+                    .unwrap()
+                    .coords;
+                let p = Point3::from(ray * (n.dot(&centre.coords) / n.dot(&ray)));
+                let d = p - centre;
+                if d.dot(&along).abs() <= 0.3 && d.y.abs() <= 0.2 {
+                    points.push(p);
+                }
+            }
+        }
+        let mean = points.iter().fold(Vector3::zeros(), |s, p| s + p.coords) / points.len() as f64;
+        let fit = PlaneFitter::new(PlaneFitConfig::default())
+            .unwrap()
+            .fit(&mut points)
+            .unwrap();
+        let c = area_centroid(&points, &fit, 0.01).unwrap();
+        assert!((c - centre).norm() < 0.005, "area centroid {c:?}");
+        assert!((mean - centre.coords).norm() > 0.02, "pixel mean {mean:?}");
+        // Points off the plane are left out.
+        points.push(Point3::new(0.1, 0.05, 0.6));
+        assert!((area_centroid(&points, &fit, 0.01).unwrap() - c).norm() < 1e-12);
+        assert_eq!(area_centroid(&points[..0], &fit, 0.01), None);
+    }
+
+    #[test]
+    fn a_mask_within_three_pixels_of_the_left_or_right_edge_reaches_the_sides() {
+        let at = |column: u32, row: u32| {
+            let mut bits = vec![0u8; (W * H) as usize];
+            bits[(row * W + column) as usize] = 1;
+            reaches_the_sides(&Mask::new(W, H, &bits).unwrap())
+        };
+        assert!(at(0, 5) && at(2, 23) && at(W - 1, 0) && at(W - 3, 12));
+        assert!(!at(3, 5) && !at(W - 4, 5) && !at(16, 0));
     }
 
     #[test]

@@ -2,13 +2,13 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use tonav_control::{AamMode, Footprint, SafetyFilter, SafetyVerdict, planar_pose};
-use tonav_core::nalgebra::{Isometry3, Vector3};
+use tonav_control::{AamMode, Footprint, NormalEstimate, SafetyFilter, SafetyVerdict, planar_pose};
+use tonav_core::nalgebra::{Isometry3, Point3, Vector3};
 use tonav_core::{
     BaseTwist, CameraIntrinsics, CameraMotion, JointState, JointVector, NavStep, PIPER_ARM_JOINTS,
     Pose3, TimeDelta, Timestamp,
 };
-use tonav_filter::{EgoMotionKf, GateOutcome};
+use tonav_filter::{EgoMotionKf, FaceNormalConfig, FaceNormalKf, GateOutcome, PlaneFitConfig};
 use tonav_hw::{Arm, MobileBase, Pacer, RgbdCamera, Segmenter};
 
 use super::devices::{ChunkSource, Monitor, Robot, TickRecord};
@@ -77,6 +77,10 @@ pub fn step_text(step: &NavStep) -> String {
 /// A latched obstacle stop clears once the clearance exceeds the margin by this, m.
 const LATCH_CLEAR_M: f64 = 0.15;
 
+/// A track started from an outlier gates every true observation: after this many gate
+/// rejections in a row a filter forgets its track and starts again from the next one.
+const RESTART_AFTER_REJECTIONS: u32 = 5;
+
 /// Why a stage ended early.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Stop {
@@ -105,12 +109,21 @@ struct Runner<'a, A, B, C, S, P, M> {
     now: Timestamp,
     stage: Stage,
     filter: EgoMotionKf<f64, FILTER_HISTORY_TICKS, 8>,
+    /// The face-normal filter, with `[approach.alignment]` only.
+    face_normal: Option<FaceNormalKf<f64, FILTER_HISTORY_TICKS>>,
+    /// The face's centre from the last fused sighting whose mask did not reach the
+    /// image's sides, in the odometry frame: the alignment's normal line passes through
+    /// it (the mask's median point is off the face's centre when the mask takes in a
+    /// side of the object, and follows the camera once the face is wider than the view).
+    face_centre_odom: Option<Point3<f64>>,
     odom: Pose3,
     front_end: PerceptionFrontEnd,
     safety: Option<SafetyFilter>,
     last_twist: BaseTwist,
     blocked: Blocked,
     consecutive_gated: u32,
+    /// As `consecutive_gated`, for the face-normal filter.
+    consecutive_normals_gated: u32,
     perception: PerceptionMetrics,
     delay_sum_s: f64,
     safe_stops: Vec<SafeStopRecord>,
@@ -177,7 +190,29 @@ where
             // goes stale and the approach stops.
             let _ = self.filter.predict(self.now, &motion);
         }
+        if let Some(kf) = self.face_normal.as_mut()
+            && self.now > kf.now()
+        {
+            // As above: a bad motion leaves the normal to go stale.
+            let _ = kf.predict(self.now, &motion);
+        }
         Ok(())
+    }
+
+    /// The face normal for the approach: `None` without alignment or before the first
+    /// fit, else the filter's normal and whether it is reliable now.
+    fn normal_estimate(&self) -> Option<NormalEstimate> {
+        let kf = self.face_normal.as_ref()?;
+        let n = NormalEstimate::new(kf.normal()?, kf.is_reliable(self.now));
+        Some(match self.face_centre_odom {
+            Some(p) => n.through(self.world_from_camera().inverse() * p),
+            None => n,
+        })
+    }
+
+    /// The camera's pose in the odometry frame now.
+    fn world_from_camera(&self) -> Pose3 {
+        self.odom * self.robot.base_from_camera
     }
 
     /// Camera frames, segmentation requests and answers, the depth cloud; fuses each
@@ -223,10 +258,9 @@ where
             Ok(GateOutcome::Rejected { .. }) => {
                 self.perception.gated += 1;
                 self.consecutive_gated += 1;
-                // A track started from an outlier gates every true observation:
-                // after a few rejections in a row, start again.
-                if self.consecutive_gated >= 5 {
+                if self.consecutive_gated >= RESTART_AFTER_REJECTIONS {
                     self.filter.clear_target();
+                    self.face_centre_odom = None;
                     self.consecutive_gated = 0;
                 }
             }
@@ -236,8 +270,42 @@ where
                 self.delay_sum_s += secs_since(self.now, captured_at);
                 self.fused_this_tick =
                     Some((secs_since(captured_at, self.start), sighting.point_camera_m));
+                self.fuse_normal(sighting);
+                if sighting.face_centre_odom.is_some() {
+                    self.face_centre_odom = sighting.face_centre_odom;
+                }
+                return;
             }
             Err(_) => self.perception.unusable += 1,
+        }
+        // A mask whose point was not fused says nothing trustworthy about the face.
+        if self.face_normal.is_some() {
+            self.perception.normals_unusable += 1;
+        }
+    }
+
+    /// Fuses the face normal of a sighting whose point was fused.
+    fn fuse_normal(&mut self, sighting: &TargetSighting) {
+        let Some(kf) = self.face_normal.as_mut() else {
+            return;
+        };
+        let outcome = match &sighting.normal {
+            Some(Ok(obs)) => kf.update(obs).ok(),
+            Some(Err(_)) | None => None,
+        };
+        if let Some(GateOutcome::Rejected { .. }) = outcome {
+            self.consecutive_normals_gated += 1;
+            if self.consecutive_normals_gated >= RESTART_AFTER_REJECTIONS {
+                kf.clear();
+                self.consecutive_normals_gated = 0;
+            }
+        } else if outcome.is_some() {
+            self.consecutive_normals_gated = 0;
+        }
+        if outcome.is_some_and(|o| o.is_fused()) {
+            self.perception.normals_fused += 1;
+        } else {
+            self.perception.normals_unusable += 1;
         }
     }
 
@@ -392,6 +460,7 @@ where
         let cfg = a.to_config(stand_off_m)?;
         let mut stage = ApproachStage::new(
             cfg,
+            a.alignment,
             self.intrinsics,
             self.robot.base_from_camera,
             self.now,
@@ -404,10 +473,11 @@ where
             self.filter.has_target(),
         )?;
         self.say(&format!(
-            "AAM: stand-off {:.3} m, delay mode {:?}, safety filter {}",
+            "AAM: stand-off {:.3} m, delay mode {:?}, safety filter {}, face-normal alignment {}",
             cfg.stand_off_m,
             self.filter.config().delay_mode,
-            if self.safety.is_some() { "on" } else { "off" }
+            if self.safety.is_some() { "on" } else { "off" },
+            if a.alignment.is_some() { "on" } else { "off" }
         ));
         loop {
             self.next_tick()?;
@@ -416,7 +486,8 @@ where
                 return Ok(Err(self.terminal_stop(SafeStopReason::Interrupted)?));
             }
             let estimate = self.filter.estimate();
-            let tick = match stage.step(self.now, estimate.as_ref()) {
+            let normal = self.normal_estimate();
+            let tick = match stage.step(self.now, estimate.as_ref(), normal.as_ref()) {
                 StageStep::Continue(tick) => tick,
                 StageStep::Done((eu, ed)) => {
                     self.close_safe_stop();
@@ -599,13 +670,23 @@ where
             .read_odometry()
             .map_err(|e| MissionError::device("base", &e))?
             .world_from_base;
+        let aligned = config.approach.alignment.is_some();
         let front_end = PerceptionFrontEnd::new(
             &config.perception,
             intrinsics,
             robot.base_from_camera,
             footprint,
             s.influence_m,
+            aligned.then(PlaneFitConfig::default),
         )?;
+        let face_normal = if aligned {
+            Some(
+                FaceNormalKf::with_capacity(FaceNormalConfig::default(), start)
+                    .map_err(|e| MissionError::config("approach.alignment", e.to_string()))?,
+            )
+        } else {
+            None
+        };
         Ok(Self {
             config,
             robot,
@@ -621,6 +702,8 @@ where
             now: start,
             stage: Stage::Plan,
             filter,
+            face_normal,
+            face_centre_odom: None,
             odom,
             front_end,
             safety,
@@ -630,6 +713,7 @@ where
                 latched: false,
             },
             consecutive_gated: 0,
+            consecutive_normals_gated: 0,
             perception: PerceptionMetrics::default(),
             delay_sum_s: 0.0,
             safe_stops: Vec::new(),

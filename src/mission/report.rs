@@ -383,6 +383,14 @@ pub struct PerceptionMetrics {
     pub unusable: u32,
     /// Mean delay from capture to fusion, s.
     pub mean_delay_s: f64,
+    /// Face normals fused by the normal filter (`[approach.alignment]` only; absent
+    /// from reports written before it, read as 0).
+    #[serde(default)]
+    pub normals_fused: u32,
+    /// Face normals not fused: no plane fit of the mask's depth, or rejected by the
+    /// normal filter's gate.
+    #[serde(default)]
+    pub normals_unusable: u32,
 }
 
 /// The whole mission's report.
@@ -550,6 +558,12 @@ pub fn format_table(r: &MissionReport) -> String {
             p.mean_delay_s * 1e3
         ),
     ));
+    if p.normals_fused + p.normals_unusable > 0 {
+        rows.push((
+            "face normals (fused / unusable)".into(),
+            format!("{} / {}", p.normals_fused, p.normals_unusable),
+        ));
+    }
     rows.push(("mission time".into(), format!("{:.1} s", r.duration_s)));
     rows.push((
         "MISSION".into(),

@@ -6,8 +6,8 @@
 //! controller is driven by its loop).
 
 use tonav_control::{
-    AamConfig, AamController, AamMode, ControlError, SafetyCheck, SubgoalConfig, SubgoalExecutor,
-    SubgoalStatus,
+    AamConfig, AamController, AamMode, ControlError, NormalAlignment, NormalEstimate, SafetyCheck,
+    SubgoalConfig, SubgoalExecutor, SubgoalStatus,
 };
 use tonav_core::{BaseTwist, CameraIntrinsics, NavStep, Pose3, TargetEstimate, Timestamp};
 
@@ -146,20 +146,25 @@ pub(crate) struct ApproachStage {
 }
 
 impl ApproachStage {
-    /// The stage from `now`; `has_target`: the estimator already tracks the target.
+    /// The stage from `now`; `has_target`: the estimator already tracks the target;
+    /// with `alignment`, the controller also aligns the base with the face normal.
     ///
     /// # Errors
     /// [`MissionError::Config`] for a bad controller configuration.
     pub(crate) fn new(
         config: AamConfig,
+        alignment: Option<NormalAlignment>,
         intrinsics: CameraIntrinsics,
         base_from_camera: Pose3,
         now: Timestamp,
         limits: &ApproachLimits,
         has_target: bool,
     ) -> Result<Self, MissionError> {
-        let aam = AamController::new(config, intrinsics, base_from_camera)
-            .map_err(|e| MissionError::config("approach", e.to_string()))?;
+        let aam = match alignment {
+            Some(a) => AamController::with_alignment(config, a, intrinsics, base_from_camera),
+            None => AamController::new(config, intrinsics, base_from_camera),
+        }
+        .map_err(|e| MissionError::config("approach", e.to_string()))?;
         Ok(Self {
             aam,
             started: now,
@@ -177,17 +182,21 @@ impl ApproachStage {
         })
     }
 
-    /// One tick with the filtered target: `Continue` with the tick, `Done((e_u, e_d))`
-    /// at `Ready`, or `Stop` when one safe stop outlasts `max_safe_stop_s` or the stage
-    /// its `timeout_s`.
+    /// One tick with the filtered target (and face normal, used only with an
+    /// alignment): `Continue` with the tick, `Done((e_u, e_d))` at `Ready`, or `Stop`
+    /// when one safe stop outlasts `max_safe_stop_s` or the stage its `timeout_s`.
     pub(crate) fn step(
         &mut self,
         now: Timestamp,
         estimate: Option<&TargetEstimate>,
+        normal: Option<&NormalEstimate>,
     ) -> StageStep<ApproachTick, (f64, f64)> {
-        let out = self
-            .aam
-            .step(now, estimate, SafetyCheck::violated_if(self.violated));
+        let out = self.aam.step_with_normal(
+            now,
+            estimate,
+            normal,
+            SafetyCheck::violated_if(self.violated),
+        );
         let errors = out.errors.map(|e| (e.e_u, e.e_d_m));
         let mode_changed = self.last_mode != Some(out.mode);
         self.last_mode = Some(out.mode);
@@ -389,6 +398,7 @@ mod tests {
         };
         ApproachStage::new(
             config,
+            None,
             intrinsics(),
             // The camera looks along the base's x axis (optical z = base x).
             Isometry3::from_parts(
@@ -411,18 +421,18 @@ mod tests {
     fn waiting_for_the_first_measurement_is_not_a_stop_but_losing_the_target_is() {
         let mut stage = approach(30.0, 1.0);
         // No target yet: the controller is in SafeStop, but nothing is opened.
-        let StageStep::Continue(tick) = stage.step(t(5), None) else {
+        let StageStep::Continue(tick) = stage.step(t(5), None, None) else {
             panic!("should continue");
         };
         assert!(matches!(tick.mode, AamMode::SafeStop(_)));
         assert_eq!(tick.opens_stop, None);
         // The target appears 2 m ahead: acquired, aligned or approaching.
-        let StageStep::Continue(tick) = stage.step(t(10), Some(&target(t(10), 2.0))) else {
+        let StageStep::Continue(tick) = stage.step(t(10), Some(&target(t(10), 2.0)), None) else {
             panic!("should continue");
         };
         assert!(tick.acquired_now && tick.mode_changed);
         // It vanishes: a safe stop opens, and outlasting 1 s ends the stage.
-        let StageStep::Continue(tick) = stage.step(t(15), None) else {
+        let StageStep::Continue(tick) = stage.step(t(15), None, None) else {
             panic!("should continue");
         };
         assert_eq!(
@@ -432,7 +442,7 @@ mod tests {
             ))
         );
         let end = (4..400u64)
-            .map(|i| stage.step(t(i * 5), None))
+            .map(|i| stage.step(t(i * 5), None, None))
             .find(|s| !matches!(s, StageStep::Continue(_)));
         assert_eq!(
             end,
@@ -446,13 +456,13 @@ mod tests {
     fn the_approach_times_out_and_reports_ready_with_its_errors() {
         let mut stage = approach(0.5, 10.0);
         let end = (1..200u64)
-            .map(|i| stage.step(t(i * 5), Some(&target(t(i * 5), 2.0))))
+            .map(|i| stage.step(t(i * 5), Some(&target(t(i * 5), 2.0)), None))
             .find(|s| !matches!(s, StageStep::Continue(_)));
         assert_eq!(end, Some(StageStep::Stop(SafeStopReason::ApproachTimeout)));
         // At the stand-off, centred, it becomes Ready after the dwell.
         let mut stage = approach(30.0, 10.0);
         let end = (1..2_000u64)
-            .map(|i| stage.step(t(i * 5), Some(&target(t(i * 5), 0.5))))
+            .map(|i| stage.step(t(i * 5), Some(&target(t(i * 5), 0.5)), None))
             .find(|s| !matches!(s, StageStep::Continue(_)));
         let Some(StageStep::Done((eu, ed))) = end else {
             panic!("{end:?}");
@@ -465,7 +475,7 @@ mod tests {
         // The target stays 2 m ahead while the controller drives at it.
         let mut stage = approach(30.0, 10.0);
         let end = (1..2_000u64)
-            .map(|i| stage.step(t(i * 5), Some(&target(t(i * 5), 2.0))))
+            .map(|i| stage.step(t(i * 5), Some(&target(t(i * 5), 2.0)), None))
             .find(|s| !matches!(s, StageStep::Continue(_)));
         assert_eq!(end, Some(StageStep::Stop(SafeStopReason::ApproachStalled)));
         // Getting closer, however slowly above 2 cm per window, is no stall.
@@ -473,7 +483,7 @@ mod tests {
         let end = (1..2_000u64)
             .map(|i| {
                 let z = 2.0 - 0.01 * (i * 5) as f64 / 1000.0;
-                stage.step(t(i * 5), Some(&target(t(i * 5), z)))
+                stage.step(t(i * 5), Some(&target(t(i * 5), z)), None)
             })
             .find(|s| !matches!(s, StageStep::Continue(_)));
         assert_eq!(end, Some(StageStep::Stop(SafeStopReason::ApproachTimeout)));
@@ -483,11 +493,11 @@ mod tests {
     fn a_blocked_base_is_a_safety_violation_on_the_next_tick() {
         let mut stage = approach(30.0, 10.0);
         assert!(matches!(
-            stage.step(t(5), Some(&target(t(5), 2.0))),
+            stage.step(t(5), Some(&target(t(5), 2.0)), None),
             StageStep::Continue(_)
         ));
         stage.filtered(true);
-        let StageStep::Continue(tick) = stage.step(t(10), Some(&target(t(10), 2.0))) else {
+        let StageStep::Continue(tick) = stage.step(t(10), Some(&target(t(10), 2.0)), None) else {
             panic!("should continue");
         };
         assert_eq!(tick.opens_stop, Some(SafeStopReason::ObstacleBlocking));

@@ -529,15 +529,7 @@ impl AamController {
         base_from_camera: Pose3,
     ) -> Result<Self, ControlError> {
         let mut aam = Self::new(config, intrinsics, base_from_camera)?;
-        alignment.validate()?;
-        let v = alignment.view_limit_eu;
-        if !(v > config.ready_enter_eu && v <= config.align_enter_eu) {
-            return Err(ControlError::InvalidConfig {
-                what: "alignment.view_limit_eu",
-                value: v,
-                why: "must be in (ready_enter_eu, align_enter_eu]",
-            });
-        }
+        alignment.validate_for(&config)?;
         aam.alignment = Some(alignment);
         Ok(aam)
     }
@@ -847,7 +839,11 @@ impl AamController {
         let (vx_cmd, yaw_cmd) = match self.mode {
             AamMode::Align => (0.0, yaw_cmd),
             AamMode::Approach => {
-                let e = errors.e_d_m;
+                // With the alignment, the distance goal recedes with the lateral error.
+                let funnel = steer.map_or(0.0, |(a, e)| {
+                    a.funnel_slope * (e.lateral_m.abs() - a.ready_enter_lateral_m).max(0.0)
+                });
+                let e = errors.e_d_m - funnel;
                 // Braking-distance cap: from speed v at deceleration a the base needs
                 // v² / 2a to stop, so v <= sqrt(2 a e) never overshoots d*.
                 let brake = libm::sqrt(2.0 * c.max_forward_accel_m_s2 * e.abs());
@@ -923,7 +919,7 @@ impl AamController {
         if !n.reliable {
             return AlignmentStatus::Fallback(NormalFault::Unreliable);
         }
-        let p = self.base_from_camera * position_camera;
+        let p = self.base_from_camera * n.line_point_camera_m.unwrap_or(*position_camera);
         let n_base = self.base_from_camera.rotation * n.normal_camera;
         match AlignmentErrors::compute(&self.base_from_camera, &p, &n_base, &a) {
             Ok(e) => AlignmentStatus::Active(e),
@@ -1145,6 +1141,42 @@ mod tests {
             Isometry3::from_parts(Translation3::new(camera_x_m, 0.05, 0.2), rot),
         )
         .unwrap()
+    }
+
+    /// The funnel holds the base back while it is far off the normal line (here the line
+    /// passes through a point 0.4 m beside the centred target), and the same controller
+    /// without it drives on to `d*`.
+    #[test]
+    fn the_funnel_holds_the_distance_while_the_lateral_error_is_large() {
+        let t = |i: u64| Timestamp::from_nanos(1_000_000_000 + i * 4_545_455);
+        let p = Point3::new(0.0, 0.0, 0.6);
+        let normal = NormalEstimate::new(nalgebra::Unit::new_unchecked(-Vector3::z()), true)
+            .through(Point3::new(0.4, 0.0, 0.6));
+        let run = |mut aam: AamController| {
+            let mut last = None;
+            for i in 1..200 {
+                last = Some(aam.step_with_normal(
+                    t(i),
+                    Some(&estimate(t(i), p)),
+                    Some(&normal),
+                    SafetyCheck::Clear,
+                ));
+            }
+            last.unwrap()
+        };
+        let with = run(aligned(0.0));
+        let AlignmentStatus::Active(e) = with.alignment else {
+            panic!("{:?}", with.alignment);
+        };
+        assert!((e.lateral_m.abs() - 0.4).abs() < 1e-9, "{e:?}");
+        // 0.6 m ahead is inside the funnel's d* + (0.4 - 0.02) m: no forward motion.
+        assert!(with.twist.vx_m_s <= 0.0, "{:?}", with.twist);
+        assert!(with.twist.vy_m_s.abs() > 0.05, "{:?}", with.twist);
+        let mut without = aligned(0.0);
+        let mut a = NormalAlignment::default();
+        a.funnel_slope = 0.0;
+        without.alignment = Some(a);
+        assert!(run(without).twist.vx_m_s > 0.05);
     }
 
     /// The lateral law's decoupling: moving the base by the commanded twist for a short

@@ -60,6 +60,7 @@ use crate::ControlError;
 /// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum LateralMotion {
     /// The base commands `v_y` (the Go2-W and other holonomic bases).
     #[default]
@@ -85,7 +86,7 @@ pub enum LateralMotion {
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-#[cfg_attr(feature = "serde", serde(default))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct NormalAlignment {
     /// Whether the base can move sideways. Default [`LateralMotion::Available`].
     pub lateral_motion: LateralMotion,
@@ -101,6 +102,12 @@ pub struct NormalAlignment {
     pub view_limit_eu: f64,
     /// Largest lateral speed magnitude, m/s. Default 0.2.
     pub max_lateral_m_s: f64,
+    /// The approach funnel: while `|e_l|` exceeds `ready_enter_lateral_m`, the forward
+    /// axis regulates the distance to `d* + funnel_slope · (|e_l| - ready_enter_lateral_m)`
+    /// instead of `d*`, so the base closes in on the object only as fast as it centres
+    /// on the normal line and does its sideways motion away from the object's sides.
+    /// 0 turns the funnel off. Default 1.0. Must be `>= 0`.
+    pub funnel_slope: f64,
     /// Largest lateral acceleration magnitude, m/s². Default 0.5.
     pub max_lateral_accel_m_s2: f64,
     /// `|e_psi|` below which the `Ready` dwell runs, rad. Default 2° (0.0349 rad).
@@ -129,6 +136,7 @@ impl Default for NormalAlignment {
             lateral_gain_1_s: 0.8,
             view_limit_eu: 0.2,
             max_lateral_m_s: 0.2,
+            funnel_slope: 1.0,
             max_lateral_accel_m_s2: 0.5,
             ready_enter_heading_rad: 2.0_f64.to_radians(),
             ready_exit_heading_rad: 4.0_f64.to_radians(),
@@ -145,9 +153,34 @@ fn invalid(what: &'static str, value: f64, why: &'static str) -> ControlError {
 }
 
 impl NormalAlignment {
+    /// [`NormalAlignment::validate`], then the checks against the controller's
+    /// configuration: `view_limit_eu` in `(ready_enter_eu, align_enter_eu]`. What
+    /// [`AamController::with_alignment`](crate::AamController::with_alignment) checks.
+    ///
+    /// # Errors
+    /// [`ControlError::InvalidConfig`] naming the first bad field.
+    ///
+    /// ```
+    /// use tonav_control::{AamConfig, NormalAlignment};
+    /// let too_wide = NormalAlignment { view_limit_eu: 0.3, ..NormalAlignment::default() };
+    /// assert!(too_wide.validate().is_ok()); // fine on its own,
+    /// assert!(too_wide.validate_for(&AamConfig::default()).is_err()); // wider than align_enter_eu
+    /// ```
+    pub fn validate_for(&self, config: &crate::AamConfig) -> Result<(), ControlError> {
+        self.validate()?;
+        let v = self.view_limit_eu;
+        if !(v > config.ready_enter_eu && v <= config.align_enter_eu) {
+            return Err(invalid(
+                "alignment.view_limit_eu",
+                v,
+                "must be in (ready_enter_eu, align_enter_eu]",
+            ));
+        }
+        Ok(())
+    }
+
     /// Checks every field on its own (the cross-checks with the
-    /// [`AamConfig`](crate::AamConfig) are in
-    /// [`AamController::with_alignment`](crate::AamController::with_alignment)).
+    /// [`AamConfig`](crate::AamConfig) are in [`NormalAlignment::validate_for`]).
     ///
     /// # Errors
     /// [`ControlError::InvalidConfig`] naming the first bad field.
@@ -206,6 +239,13 @@ impl NormalAlignment {
                 ));
             }
         }
+        if !(self.funnel_slope.is_finite() && self.funnel_slope >= 0.0) {
+            return Err(invalid(
+                "alignment.funnel_slope",
+                self.funnel_slope,
+                "must be finite and >= 0",
+            ));
+        }
         let right_angle = core::f64::consts::FRAC_PI_2;
         if !(self.max_normal_tilt_rad > 0.0 && self.max_normal_tilt_rad < right_angle) {
             return Err(invalid(
@@ -248,6 +288,13 @@ pub struct NormalEstimate {
     /// The filter's verdict (fresh enough and certain enough). An unreliable normal is
     /// never acted on.
     pub reliable: bool,
+    /// A point of the face the normal line passes through, in the current camera frame,
+    /// m; `None`: the tracked target's position. For a face larger than the view near
+    /// the stand-off: once the mask is cut by the image's sides its centroid follows the
+    /// camera and the lateral error would vanish with it, so the caller remembers the
+    /// face's centre from the last full view ([`NormalEstimate::through`]).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub line_point_camera_m: Option<Point3<f64>>,
 }
 
 impl NormalEstimate {
@@ -264,6 +311,25 @@ impl NormalEstimate {
         Self {
             normal_camera,
             reliable,
+            line_point_camera_m: None,
+        }
+    }
+
+    /// The same normal, with its line through `point_camera_m` (current camera frame, m)
+    /// instead of the tracked target.
+    ///
+    /// ```
+    /// use nalgebra::{Point3, Unit, Vector3};
+    /// use tonav_control::NormalEstimate;
+    /// let n = NormalEstimate::new(Unit::new_unchecked(-Vector3::z()), true)
+    ///     .through(Point3::new(0.05, 0.0, 0.4));
+    /// assert_eq!(n.line_point_camera_m, Some(Point3::new(0.05, 0.0, 0.4)));
+    /// ```
+    #[must_use]
+    pub const fn through(self, point_camera_m: Point3<f64>) -> Self {
+        Self {
+            line_point_camera_m: Some(point_camera_m),
+            ..self
         }
     }
 }

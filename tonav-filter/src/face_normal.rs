@@ -226,6 +226,13 @@ pub struct FaceNormalConfig<T> {
     pub normal_psd_rad2_s: T,
     /// Spectral density of the odometry's rotation error, rad²/s. Default `0`.
     pub odom_rotation_psd_rad2_s: T,
+    /// Variance added to every observation's covariance per tangent axis, rad²: the
+    /// errors a plane fit's residuals do not show (depth calibration and multipath, a
+    /// face that is not quite flat, a mask that takes in part of a neighbouring face).
+    /// Without it a noise-free depth image gives a fit covariance of ~1e-9 rad² and the
+    /// gate refuses every later view after the slightest bias. Default `3e-4` (1° per
+    /// axis). Must be `>= 0`.
+    pub observation_noise_rad2: T,
     /// Probability mass of the chi-square (2 dof) gate on the NIS; `None` disables
     /// gating. Default `Some(0.999)` (NIS threshold 13.82). Must lie in `(0, 1)`.
     pub gate_probability: Option<T>,
@@ -242,6 +249,7 @@ impl<T: RealField + Copy> Default for FaceNormalConfig<T> {
         Self {
             normal_psd_rad2_s: nalgebra::convert(1e-3),
             odom_rotation_psd_rad2_s: T::zero(),
+            observation_noise_rad2: nalgebra::convert(3e-4),
             gate_probability: Some(nalgebra::convert(0.999)),
             max_measurement_age_s: nalgebra::convert(0.5),
             max_trace_rad2: nalgebra::convert(0.01),
@@ -262,6 +270,7 @@ impl<T: RealField + Copy> FaceNormalConfig<T> {
                 self.odom_rotation_psd_rad2_s,
                 false,
             ),
+            ("observation_noise_rad2", self.observation_noise_rad2, false),
             ("max_measurement_age_s", self.max_measurement_age_s, true),
             ("max_trace_rad2", self.max_trace_rad2, true),
         ];
@@ -496,14 +505,15 @@ impl<T: RealField + Copy, const N: usize> FaceNormalKf<T, N> {
             (obs.normal.into_inner(), obs.covariance_rad2)
         };
         let z = z.try_normalize(T::zero()).unwrap_or(z);
+        let noise = self.config.observation_noise_rad2;
         let Some(s) = self.state else {
             let (b1, b2) = tangent_basis(&z);
-            let p = add_diag(&project(&sigma, &b1, &b2), self.psd * delta);
+            let p = add_diag(&project(&sigma, &b1, &b2), noise + self.psd * delta);
             self.state = Some(NormalState { n: z, b1, b2, p });
             self.note_fused(obs.capture);
             return Ok(GateOutcome::Initialised);
         };
-        let r2 = project(&sigma, &s.b1, &s.b2);
+        let r2 = add_diag(&project(&sigma, &s.b1, &s.b2), noise);
         let y = log_map(&s.n, &s.b1, &s.b2, &z);
         // The random walk since the last fused update is in the state's error too.
         let recent: T = match self.last_update_at {

@@ -1,11 +1,12 @@
 //! Seeded perturbations of a scenario, for ablation studies: harder perception, a
-//! misaligned hand-over, an obstacle on the approach path, faster and heavier contact.
+//! misaligned hand-over, a hand-over off the object's normal, an obstacle on the approach
+//! path, faster and heavier contact.
 //!
 //! A [`Perturbation`] is applied to a [`Scenario`] before the world is built
 //! ([`Perturbation::apply`]); it writes ordinary scenario fields (the segmenter's
 //! latency, `faults.latency_spikes`, `faults.obstacles`, `faults.odometry_bias`, an extra
-//! `turn` in `nav_plan`, the demonstration's waypoint times, the task object's
-//! parameters), so the perturbed scenario is a plain scenario that can be printed and
+//! `turn` in `nav_plan`, `robot.start` and the plan from its `approach` on, the
+//! demonstration's waypoint times, the task object's parameters), so the perturbed scenario is a plain scenario that can be printed and
 //! replayed. Every random choice is drawn from the scenario's seed on a stream of its
 //! own, in a fixed order: the same seed gives the same perturbed scenario.
 //!
@@ -27,8 +28,8 @@ use tonav_core::NavStep;
 use super::SimError;
 use super::rng::SimRng;
 use super::scenario::{
-    BoxSpec, LatencyDistribution, LatencySpike, NavStepSpec, ObstacleSpec, OdometryBias, Scenario,
-    TaskKind,
+    BoxSpec, LatencyDistribution, LatencySpike, NavStepSpec, ObstacleSpec, OdometryBias,
+    PlanarPose, Scenario, TaskKind,
 };
 
 /// The random stream of the perturbations (distinct from the devices' streams).
@@ -86,6 +87,87 @@ impl Default for ApproachObstacle {
     }
 }
 
+/// A hand-over off the object's face normal: the robot starts where the approach would
+/// take over, seen from the object's face at an angle off its normal, and the plan is cut
+/// to its `approach` step and what follows.
+///
+/// The face point is where the manipulation-ready pose's forward axis meets the task
+/// object (the ready pose plus its distance to `task.pose` along its heading). The start
+/// lies on the ray from the face point at an angle of random sign and a magnitude uniform
+/// in `angle_rad` off the normal, at the unperturbed hand-over's distance from the face
+/// point (shortened where needed to keep the base `wall_margin_m` inside the walls, to at
+/// least `min_distance_m`), then shifted across the ray by a uniform offset in
+/// `[-max_aside_m, max_aside_m]`; it faces the face point. Where the drawn side leaves
+/// no room even at `min_distance_m`, the start is mirrored to the other side.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OffNormalHandover {
+    /// Smallest and largest angle off the normal, rad.
+    pub angle_rad: [f64; 2],
+    /// Largest sideways shift of the start across the ray, m.
+    pub max_aside_m: f64,
+    /// Smallest distance between the base centre and any wall, m.
+    pub wall_margin_m: f64,
+    /// Smallest distance from the face point, m.
+    pub min_distance_m: f64,
+}
+
+impl Default for OffNormalHandover {
+    /// 15–45° off the normal, up to 0.3 m aside, 0.5 m from the walls, at least 1 m from
+    /// the face.
+    fn default() -> Self {
+        Self {
+            angle_rad: [15f64.to_radians(), 45f64.to_radians()],
+            max_aside_m: 0.3,
+            wall_margin_m: 0.5,
+            min_distance_m: 1.0,
+        }
+    }
+}
+
+impl OffNormalHandover {
+    /// The start pose for the draws `sign` (±1), `angle_u` and `aside_u` (uniform in
+    /// [0, 1)).
+    fn start(&self, scenario: &Scenario, sign: f64, angle_u: f64, aside_u: f64) -> PlanarPose {
+        let r = scenario.manipulation.ready_pose;
+        let (cr, sr) = (r.yaw_rad.cos(), r.yaw_rad.sin());
+        let t = scenario.task.pose;
+        let to_face = (t.x_m - r.x_m) * cr + (t.y_m - r.y_m) * sr;
+        let (fx, fy) = (r.x_m + to_face * cr, r.y_m + to_face * sr);
+        let (hx, hy, _) = plan_end(scenario);
+        let [lo, hi] = self.angle_rad;
+        let aside = (2.0 * aside_u - 1.0) * self.max_aside_m;
+        let [sx, sy] = scenario.room.size_m;
+        let inside = |(x, y): (f64, f64)| {
+            x.abs() <= sx / 2.0 - self.wall_margin_m && y.abs() <= sy / 2.0 - self.wall_margin_m
+        };
+        let start = |sign: f64| {
+            let off = sign * (lo + angle_u * (hi - lo));
+            // The unit vector from the face point back towards the robot.
+            let (ux, uy) = (-(r.yaw_rad + off).cos(), -(r.yaw_rad + off).sin());
+            let at = |d: f64| {
+                (
+                    fx + d * ux - sign * aside * uy,
+                    fy + d * uy + sign * aside * ux,
+                )
+            };
+            let mut d = (hx - fx).hypot(hy - fy).max(self.min_distance_m);
+            while d > self.min_distance_m && !inside(at(d)) {
+                d = (d - 0.02).max(self.min_distance_m);
+            }
+            at(d)
+        };
+        // Where the drawn side has no room even at the least distance, the other side.
+        let (x, y) = Some(start(sign))
+            .filter(|&p| inside(p))
+            .unwrap_or_else(|| start(-sign));
+        PlanarPose {
+            x_m: x,
+            y_m: y,
+            yaw_rad: (fy - y).atan2(fx - x),
+        }
+    }
+}
+
 /// Perturbations to apply to a scenario. `None` / `false` leaves that part alone, so
 /// [`Perturbation::default`] changes nothing.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -103,6 +185,10 @@ pub struct Perturbation {
     pub odometry_yaw_rate_bias_rad_s: Option<f64>,
     /// A box on the approach path.
     pub approach_obstacle: Option<ApproachObstacle>,
+    /// Start at a hand-over off the object's normal (replaces `robot.start` and the
+    /// plan's steps before `approach`; the obstacle is still placed from the
+    /// unperturbed plan, the heading error's turn is inserted after).
+    pub off_normal_handover: Option<OffNormalHandover>,
     /// Play the demonstration this many times faster (its waypoint times divided by it).
     pub demo_speed_factor: Option<f64>,
     /// Multiply the task object's resistance by this: the drawer's mass and slide
@@ -153,6 +239,9 @@ impl Perturbation {
         let bias_sign = if rng.chance(0.5) { 1.0 } else { -1.0 };
         let along_u = rng.uniform();
         let lateral_u = rng.uniform();
+        let off_sign = if rng.chance(0.5) { 1.0 } else { -1.0 };
+        let off_angle_u = rng.uniform();
+        let off_aside_u = rng.uniform();
 
         if let Some(l) = self.latency {
             scenario.segmenter.latency = l;
@@ -204,6 +293,16 @@ impl Perturbation {
                 },
                 appear_s: 0.0,
             });
+        }
+        if let Some(o) = self.off_normal_handover {
+            scenario.robot.start = o.start(scenario, off_sign, off_angle_u, off_aside_u);
+            if let Some(i) = scenario
+                .nav_plan
+                .iter()
+                .position(|s| matches!(s, NavStepSpec::Approach {}))
+            {
+                scenario.nav_plan.drain(..i);
+            }
         }
         if let Some([lo, hi]) = self.handover_heading_error_rad {
             let turn = heading_sign * (lo + heading_u * (hi - lo));
@@ -330,6 +429,64 @@ mod tests {
             assert!(x + o.half_extents_m[0] <= 1.8 + 0.35 + 1e-9, "{b:?}");
             assert!((y - 0.5).abs() <= o.max_lateral_offset_m + 1e-9, "{b:?}");
             assert!((z - o.half_extents_m[2]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn the_off_normal_hand_over_starts_off_the_normal_facing_the_face_inside_the_room() {
+        let o = OffNormalHandover::default();
+        let p = Perturbation {
+            off_normal_handover: Some(o),
+            ..Perturbation::default()
+        };
+        for name in ["drawer", "lamp", "toilet_lid"] {
+            let base = Scenario::from_file(format!(
+                "{}/scenarios/{name}.toml",
+                env!("CARGO_MANIFEST_DIR")
+            ))
+            .unwrap();
+            let r = base.manipulation.ready_pose;
+            let mut sides = [0; 2];
+            for seed in 0..40 {
+                let mut s = base.clone();
+                s.seed = seed;
+                p.apply(&mut s).unwrap();
+                assert!(matches!(s.nav_plan[0], NavStepSpec::Approach {}), "{name}");
+                let h = s.robot.start;
+                let [sx, sy] = s.room.size_m;
+                assert!(
+                    h.x_m.abs() <= sx / 2.0 - o.wall_margin_m + 1e-9,
+                    "{name} {h:?}"
+                );
+                assert!(
+                    h.y_m.abs() <= sy / 2.0 - o.wall_margin_m + 1e-9,
+                    "{name} {h:?}"
+                );
+                // The face point: on the ready pose's forward axis, level with the task
+                // pose. The start faces it, from off its normal by the drawn angle give
+                // or take the aside shift.
+                let (c, sn) = (r.yaw_rad.cos(), r.yaw_rad.sin());
+                let t = s.task.pose;
+                let along = (t.x_m - r.x_m) * c + (t.y_m - r.y_m) * sn;
+                let (fx, fy) = (r.x_m + along * c, r.y_m + along * sn);
+                let (dx, dy) = (h.x_m - fx, h.y_m - fy);
+                let facing = (-dy).atan2(-dx);
+                assert!((facing - h.yaw_rad).sin().abs() < 1e-9, "{name}: {h:?}");
+                let (back, across) = (-(dx * c + dy * sn), -dx * sn + dy * c);
+                assert!(back > 0.0, "{name}: in front of the face, {h:?}");
+                let angle = across.atan2(back);
+                let slack = (o.max_aside_m / o.min_distance_m).asin();
+                assert!(
+                    angle.abs() >= o.angle_rad[0] - slack && angle.abs() <= o.angle_rad[1] + slack,
+                    "{name}: {} deg",
+                    angle.to_degrees()
+                );
+                sides[usize::from(angle > 0.0)] += 1;
+            }
+            assert!(
+                sides[0] > 5 && sides[1] > 5,
+                "{name}: both sides, {sides:?}"
+            );
         }
     }
 
