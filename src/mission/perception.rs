@@ -336,12 +336,9 @@ fn mask_points(
     // A stride k keeps about count / k² of the pixels.
     let ratio = mask.count() as f64 / MAX_PLANE_POINTS as f64;
     let stride = (ratio.sqrt().ceil() as usize).max(1);
-    for (i, _) in mask
-        .data()
-        .iter()
-        .enumerate()
-        .filter(|&(i, &bit)| bit != 0 && (i / w) % stride == 0 && (i % w) % stride == 0)
-    {
+    for (i, _) in mask.data().iter().enumerate().filter(|&(i, &bit)| {
+        bit != 0 && (i / w).is_multiple_of(stride) && (i % w).is_multiple_of(stride)
+    }) {
         let Some(d) = depth.depth_m(i).filter(|d| range.contains(*d)) else {
             continue;
         };
@@ -496,7 +493,7 @@ pub(super) mod tests {
             .unwrap();
         let obs = s.normal.expect("a front end with a plane fit").unwrap();
         assert!(
-            obs.normal.angle(&Unit::new_normalize(n)) < 1e-3,
+            obs.normal.angle(&Unit::try_new(n, 1e-9).unwrap()) < 1e-3,
             "{:?}",
             obs.normal
         );

@@ -1173,9 +1173,10 @@ mod tests {
         assert!(with.twist.vx_m_s <= 0.0, "{:?}", with.twist);
         assert!(with.twist.vy_m_s.abs() > 0.05, "{:?}", with.twist);
         let mut without = aligned(0.0);
-        let mut a = NormalAlignment::default();
-        a.funnel_slope = 0.0;
-        without.alignment = Some(a);
+        without.alignment = Some(NormalAlignment {
+            funnel_slope: 0.0,
+            ..NormalAlignment::default()
+        });
         assert!(run(without).twist.vx_m_s > 0.05);
     }
 
