@@ -44,7 +44,7 @@ use tonav_sim::Scenario;
 use tonav_sim::expert::{EpisodeParams, RandomizationRanges, randomize};
 
 use super::sim::{SimRun, SimRunOptions};
-use super::{ManipulationSourceKind, MissionError, PoseError};
+use super::{ChunkRejectionRecord, ManipulationSourceKind, MissionError, PoseError};
 
 /// The `schema` of an [`EvalReport`]'s JSON.
 pub const EVAL_SCHEMA: &str = "tonav-eval/1";
@@ -140,6 +140,10 @@ pub struct EvalRow {
     pub chunks_submitted: u32,
     /// Chunks the executor rejected.
     pub chunks_rejected: u32,
+    /// The first chunk the executor rejected, with its reason and detail (absent from
+    /// evaluations written before it was added).
+    #[serde(default)]
+    pub first_rejection: Option<ChunkRejectionRecord>,
     /// The base's final pose against the drawn world's manipulation-ready pose.
     pub final_pose_error: Option<PoseError>,
     /// The run's simulated duration, s.
@@ -278,6 +282,7 @@ pub fn evaluate(
             tracking_rms_rad: m.tracking_rms_rad,
             chunks_submitted: m.chunks_submitted,
             chunks_rejected: m.chunks_rejected,
+            first_rejection: m.first_rejection.clone(),
             final_pose_error: report.final_pose_error,
             duration_s: report.duration_s,
             draw: EvalDraw::from(&params),
@@ -295,6 +300,12 @@ pub fn evaluate(
             row.draw.lateral_m * 1e3,
             row.draw.yaw_rad.to_degrees(),
         ));
+        if let Some(first) = &row.first_rejection {
+            progress(&format!(
+                "{task}: seed {seed}: first rejection at {:.2} s ({}): {}",
+                first.t_s, first.reason, first.detail
+            ));
+        }
         source = Some(report.manipulation_source);
         rows.push(row);
     }
@@ -393,6 +404,7 @@ mod tests {
             tracking_rms_rad: jerk / 100.0,
             chunks_submitted: 10,
             chunks_rejected: u32::from(!success),
+            first_rejection: None,
             final_pose_error: None,
             duration_s: 1.0,
             draw: EvalDraw {

@@ -270,8 +270,8 @@ where
                 self.delay_sum_s += secs_since(self.now, captured_at);
                 self.fused_this_tick =
                     Some((secs_since(captured_at, self.start), sighting.point_camera_m));
-                self.fuse_normal(sighting);
-                if sighting.face_centre_odom.is_some() {
+                // The face's centre of a plane the normal filter refused is not the face's.
+                if self.fuse_normal(sighting) && sighting.face_centre_odom.is_some() {
                     self.face_centre_odom = sighting.face_centre_odom;
                 }
                 return;
@@ -284,10 +284,10 @@ where
         }
     }
 
-    /// Fuses the face normal of a sighting whose point was fused.
-    fn fuse_normal(&mut self, sighting: &TargetSighting) {
+    /// Fuses the face normal of a sighting whose point was fused; `true` if it was.
+    fn fuse_normal(&mut self, sighting: &TargetSighting) -> bool {
         let Some(kf) = self.face_normal.as_mut() else {
-            return;
+            return false;
         };
         let outcome = match &sighting.normal {
             Some(Ok(obs)) => kf.update(obs).ok(),
@@ -297,16 +297,19 @@ where
             self.consecutive_normals_gated += 1;
             if self.consecutive_normals_gated >= RESTART_AFTER_REJECTIONS {
                 kf.clear();
+                self.face_centre_odom = None;
                 self.consecutive_normals_gated = 0;
             }
         } else if outcome.is_some() {
             self.consecutive_normals_gated = 0;
         }
-        if outcome.is_some_and(|o| o.is_fused()) {
+        let fused = outcome.is_some_and(|o| o.is_fused());
+        if fused {
             self.perception.normals_fused += 1;
         } else {
             self.perception.normals_unusable += 1;
         }
+        fused
     }
 
     /// The safety filter on `desired`; returns the twist to send and whether the base
