@@ -6,11 +6,8 @@
 
 mod common;
 
-use std::sync::atomic::AtomicBool;
-
 use common::scenario;
 use tonav::control::NormalAlignment;
-use tonav::mission::sim::{SimRunOptions, run_scenario};
 use tonav::mission::{MissionConfig, MissionReport};
 use tonav::sim::Scenario;
 
@@ -23,26 +20,7 @@ fn drawer_off_the_normal() -> Scenario {
 }
 
 fn run(scenario: &Scenario, config: &MissionConfig) -> MissionReport {
-    let options = SimRunOptions {
-        seed: Some(3),
-        record_trace: false,
-        plan: None,
-        manipulate_from: None,
-    };
-    let mut lines = Vec::new();
-    let run = run_scenario(
-        scenario,
-        config,
-        &options,
-        &mut |_, l| lines.push(l.to_owned()),
-        &AtomicBool::new(false),
-    )
-    .unwrap();
-    for l in &lines {
-        println!("{l}");
-    }
-    println!("{}", tonav::mission::format_table(&run.report));
-    run.report
+    common::run_mission(scenario, config, 3, false).report
 }
 
 fn aligned() -> MissionConfig {

@@ -18,27 +18,7 @@ fn run(scenario: &Scenario, seed: u64, record: bool) -> SimRun {
 }
 
 fn run_with(scenario: &Scenario, config: &MissionConfig, seed: u64, record: bool) -> SimRun {
-    let options = SimRunOptions {
-        seed: Some(seed),
-        record_trace: record,
-        plan: None,
-        manipulate_from: None,
-    };
-    let mut lines = Vec::new();
-    let run = run_scenario(
-        scenario,
-        config,
-        &options,
-        &mut |_, l| lines.push(l.to_owned()),
-        &AtomicBool::new(false),
-    )
-    .unwrap();
-    // Printed on failure (cargo test shows the output of failing tests).
-    for l in &lines {
-        println!("{l}");
-    }
-    println!("{}", tonav::mission::format_table(&run.report));
-    run
+    common::run_mission(scenario, config, seed, record)
 }
 
 fn assert_task_succeeds(r: &MissionReport) {
