@@ -21,6 +21,8 @@
 #   SEEDS     evaluation seeds per policy (default 20)
 #   LATENCY_MS  the inference latency charged per chunk in simulated time (default 40)
 #   DEVICE    cpu or cuda (default cpu)
+#   TRAIN_ARGS  extra lerobot-train arguments, split on spaces (default none; e.g.
+#             "--policy.use_vae=false", see the README's Table II section)
 #   TONAV_VENV  the Python 3.12 venv with lerobot 0.6.1 and the plugin (default
 #             python/.venv, as python/test.sh makes it)
 #   TONAV_BIN the tonav binary, built with --features act (default: built here, release)
@@ -46,6 +48,7 @@ LR="${LR:-1e-4}"
 SEEDS="${SEEDS:-20}"
 LATENCY_MS="${LATENCY_MS:-40}"
 DEVICE="${DEVICE:-cpu}"
+read -r -a train_args <<<"${TRAIN_ARGS:-}"
 VENV="${TONAV_VENV:-python/.venv}"
 if [ -z "${TONAV_BIN:-}" ]; then
     cargo build --release --features act --example tonav
@@ -95,7 +98,7 @@ for task in $TASKS; do
                 --policy.n_encoder_layers=2 --policy.n_decoder_layers=1 --policy.latent_dim=16 \
                 --policy.optimizer_lr="$LR" --policy.optimizer_lr_backbone="$LR" \
                 --batch_size="$BATCH" --steps="$STEPS" --save_freq="$STEPS" --log_freq=100 \
-                --num_workers=0 --seed=1000 --output_dir="$run" 2>&1 | stdbuf -oL tr "\r" "\n" | grep --line-buffered -E "step:|Error|error" || true
+                --num_workers=0 --seed=1000 --output_dir="$run" ${train_args[@]+"${train_args[@]}"} 2>&1 | stdbuf -oL tr "\r" "\n" | grep --line-buffered -E "step:|Error|error" || true
             [ -f "$ckpt/model.safetensors" ] || { echo "table2.sh: training $run failed" >&2; exit 1; }
             train_s=$(($(date +%s) - start))
             echo "$train_s" >"$run/train_seconds"
