@@ -805,6 +805,20 @@ mod tests {
         cli()
             .try_get_matches_from(["tonav", "sim", "--ablate", "--seeds", "1"])
             .unwrap();
+        // One ablation run: a condition's name, never with --ablate.
+        let m = cli()
+            .try_get_matches_from(["tonav", "sim", "--perturb", "off_normal", "--seed", "4"])
+            .unwrap();
+        let Some(("sim", sim)) = m.subcommand() else {
+            panic!("{m:?}");
+        };
+        assert_eq!(
+            super::ablate::perturbation(sim),
+            Some(tonav::mission::ablation::AblationCondition::OffNormal)
+        );
+        let both = refused(&["tonav", "sim", "--ablate", "--perturb", "latency"]);
+        assert!(both.contains("--perturb"), "{both}");
+        assert!(refused(&["tonav", "sim", "--perturb", "hard"]).contains("--perturb"));
     }
 
     #[test]
