@@ -121,15 +121,11 @@ fn mean(sum: f64, n: u32) -> String {
 pub(crate) fn condition_arg() -> Arg {
     Arg::new("condition")
         .long("condition")
-        .value_parser([
-            "hard",
-            "all",
-            "nominal",
-            "latency",
-            "obstacle",
-            "contact",
-            "off_normal",
-        ])
+        .value_parser(clap::builder::PossibleValuesParser::new(
+            ["hard", "all"]
+                .into_iter()
+                .chain(AblationCondition::ALL.map(AblationCondition::name)),
+        ))
         .default_value("hard")
         .help(
             "Ablation conditions: hard = latency, obstacle and contact (each with the \
