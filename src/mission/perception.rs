@@ -269,16 +269,24 @@ impl PerceptionFrontEnd {
         let c = obs.point_camera;
         let cut_at_the_sides = reaches_the_sides(mask);
         let mut face_centre_odom = None;
+        let small = mask.count() < MAX_PLANE_POINTS;
         let normal = self.plane_fitter.as_ref().map(|fitter| {
-            mask_points(
-                mask,
+            let region = if small {
+                Region::Around(bounding_box(mask))
+            } else {
+                Region::Mask(mask)
+            };
+            region_points(
+                &region,
                 &depth,
                 &self.intrinsics,
                 &self.range,
                 &mut self.plane_points,
             );
             let fit = fitter.fit(&mut self.plane_points)?;
-            if !cut_at_the_sides {
+            // A small part's supporting plane has its centre elsewhere: the normal line
+            // then passes through the tracked target itself.
+            if !cut_at_the_sides && !small {
                 let band_m = fitter.config().inlier_threshold_sigmas * fit.scale_m;
                 face_centre_odom =
                     area_centroid(&self.plane_points, &fit, band_m).map(|c| world_from_camera * c);
@@ -321,32 +329,70 @@ fn reaches_the_sides(mask: &Mask<'_>) -> bool {
         })
 }
 
-/// The camera-frame points of `mask`'s pixels with depth in `range`, at most
+/// The pixels a plane fit takes.
+enum Region<'m, 'a> {
+    /// The mask's own pixels.
+    Mask(&'m Mask<'a>),
+    /// Every pixel of a small mask's bounding box grown by its own size on each side
+    /// (`[u0, v0, u1, v1]`, inclusive, before growing): the surface the part sits on (a
+    /// switch on a lamp's front), whose plane a few pixels of a protruding part cannot
+    /// give (seen at an angle, its side shows more than its front).
+    Around([usize; 4]),
+}
+
+/// The mask's bounding box `[u0, v0, u1, v1]` (inclusive); the whole image for an empty
+/// mask.
+fn bounding_box(mask: &Mask<'_>) -> [usize; 4] {
+    let w = mask.width() as usize;
+    let h = mask.height() as usize;
+    let mut b = [w, h, 0, 0];
+    for (i, _) in mask.data().iter().enumerate().filter(|&(_, &bit)| bit != 0) {
+        let (u, v) = (i % w, i / w);
+        b = [b[0].min(u), b[1].min(v), b[2].max(u), b[3].max(v)];
+    }
+    if b[0] > b[2] {
+        return [0, 0, w.saturating_sub(1), h.saturating_sub(1)];
+    }
+    b
+}
+
+/// The camera-frame points of `region`'s pixels with depth in `range`, at most
 /// [`MAX_PLANE_POINTS`] of them (every `k`-th pixel in both directions, `k` from the
-/// mask's size), into `points`.
-fn mask_points(
-    mask: &Mask<'_>,
+/// region's size), into `points`.
+fn region_points(
+    region: &Region<'_, '_>,
     depth: &DepthImage<'_>,
     intrinsics: &CameraIntrinsics,
     range: &DepthRange,
     points: &mut Vec<Point3<f64>>,
 ) {
     points.clear();
-    let w = mask.width() as usize;
+    let (w, h) = intrinsics.size();
+    let (w, h) = (w as usize, h as usize);
+    // The pixels of the region: the mask's, or a box `[a, c] x [b, d]`.
+    let (mask, [a, b, c, d], count) = match region {
+        Region::Mask(mask) => (Some(mask.data()), [0, 0, w - 1, h - 1], mask.count()),
+        Region::Around([u0, v0, u1, v1]) => {
+            let (du, dv) = (u1 - u0 + 1, v1 - v0 + 1);
+            let (a, b) = (u0.saturating_sub(du), v0.saturating_sub(dv));
+            let (c, d) = ((u1 + du).min(w - 1), (v1 + dv).min(h - 1));
+            (None, [a, b, c, d], (c - a + 1) * (d - b + 1))
+        }
+    };
     // A stride k keeps about count / k² of the pixels.
-    let ratio = mask.count() as f64 / MAX_PLANE_POINTS as f64;
+    let ratio = count as f64 / MAX_PLANE_POINTS as f64;
     let stride = (ratio.sqrt().ceil() as usize).max(1);
-    for (i, _) in mask.data().iter().enumerate().filter(|&(i, &bit)| {
-        bit != 0 && (i / w).is_multiple_of(stride) && (i % w).is_multiple_of(stride)
-    }) {
-        let Some(d) = depth.depth_m(i).filter(|d| range.contains(*d)) else {
-            continue;
-        };
-        let pixel = Point2::new((i % w) as f64, (i / w) as f64);
-        if let Some(p) = intrinsics.back_project(&pixel, d)
-            && points.len() < MAX_PLANE_POINTS
-        {
-            points.push(p);
+    for v in (b..=d).step_by(stride) {
+        for u in (a..=c).step_by(stride) {
+            if points.len() >= MAX_PLANE_POINTS || mask.is_some_and(|m| m[v * w + u] == 0) {
+                continue;
+            }
+            let Some(d) = depth.depth_m(v * w + u).filter(|d| range.contains(*d)) else {
+                continue;
+            };
+            if let Some(p) = intrinsics.back_project(&Point2::new(u as f64, v as f64), d) {
+                points.push(p);
+            }
         }
     }
 }
@@ -551,6 +597,47 @@ pub(super) mod tests {
         points.push(Point3::new(0.1, 0.05, 0.6));
         assert!((area_centroid(&points, &fit, 0.01).unwrap() - c).norm() < 1e-12);
         assert_eq!(area_centroid(&points[..0], &fit, 0.01), None);
+    }
+
+    #[test]
+    fn a_small_parts_normal_is_its_supporting_surfaces() {
+        // A wall 1.2 m ahead turned 0.4 rad; on it a 4 x 4 px part whose visible pixels
+        // lie on a face turned the other way (the side of a protruding switch).
+        let mut fe = front_end(1);
+        let color = vec![0u8; (W * H * 3) as usize];
+        let k = intrinsics();
+        let plane = |yaw: f64, z0: f64, u: u32, v: u32| {
+            let n = Vector3::new(yaw.sin(), 0.0, -yaw.cos());
+            let ray = k
+                .back_project(&Point2::new(f64::from(u), f64::from(v)), 1.0)
+                .unwrap()
+                .coords;
+            n.dot(&Vector3::new(0.0, 0.0, z0)) / n.dot(&ray)
+        };
+        let part = |u: u32, v: u32| (14..18).contains(&u) && (10..14).contains(&v);
+        let mut depth = vec![f32::NAN; (W * H) as usize];
+        for v in 0..H {
+            for u in 0..W {
+                let z = if part(u, v) {
+                    plane(-0.9, 1.15, u, v)
+                } else {
+                    plane(0.4, 1.2, u, v)
+                };
+                depth[(v * W + u) as usize] = z as f32;
+            }
+        }
+        fe.on_frame(&frame(0, &depth, &color), &Pose3::identity());
+        let bits: Vec<u8> = (0..W * H).map(|i| u8::from(part(i % W, i / W))).collect();
+        let mask = Mask::new(W, H, &bits).unwrap();
+        let s = fe
+            .sighting(Timestamp::from_millis(0).unwrap(), Some(&mask))
+            .unwrap();
+        let wall = Unit::try_new(Vector3::new(0.4f64.sin(), 0.0, -0.4f64.cos()), 1e-9).unwrap();
+        let obs = s.normal.unwrap().unwrap();
+        assert!(obs.normal.angle(&wall) < 1e-3, "{:?}", obs.normal);
+        // Its centre is not the wall's: the normal line goes through the target.
+        assert_eq!(s.face_centre_odom, None);
+        assert_eq!(bounding_box(&mask), [14, 10, 17, 13]);
     }
 
     #[test]
