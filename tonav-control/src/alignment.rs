@@ -106,7 +106,8 @@ pub struct NormalAlignment {
     /// axis regulates the distance to `d* + funnel_slope · (|e_l| - ready_enter_lateral_m)`
     /// instead of `d*`, so the base closes in on the object only as fast as it centres
     /// on the normal line and does its sideways motion away from the object's sides.
-    /// 0 turns the funnel off. Default 1.0. Must be `>= 0`.
+    /// Metres of distance per metre of lateral error; 0 turns the funnel off. Default
+    /// 1.0. Must be `>= 0`.
     pub funnel_slope: f64,
     /// Largest lateral acceleration magnitude, m/s². Default 0.5.
     pub max_lateral_accel_m_s2: f64,
