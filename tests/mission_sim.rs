@@ -62,12 +62,13 @@ fn drawer_succeeds_and_report_has_the_documented_json_schema() {
         "manipulation_success",
         "manipulation",
         "perception",
+        "detours",
         "duration_s",
         "success",
     ] {
         assert!(obj.contains_key(key), "missing key {key}");
     }
-    assert_eq!(obj.len(), 19, "undocumented keys: {:?}", obj.keys());
+    assert_eq!(obj.len(), 20, "undocumented keys: {:?}", obj.keys());
     assert_eq!(v["planner"]["kind"], "scripted");
     assert_eq!(v["manipulation_source"]["kind"], "demonstrator");
     assert_eq!(v["task"], "drawer");
@@ -128,10 +129,10 @@ fn toilet_lid_succeeds() {
 }
 
 #[test]
-fn obstacle_on_the_path_ends_in_a_safe_stop_without_collision() {
+fn an_obstacle_hiding_the_sub_goal_ends_in_a_safe_stop_without_collision() {
     let mut s = scenario("drawer.toml");
     // The drawer plan drives east along y = 0.5 from x = -1.5 to x = 0.5 after turning;
-    // a box appears across that path while the base is driving.
+    // a box appears across that path while the base is driving, hiding the leg's end.
     s.faults.obstacles.push(ObstacleSpec {
         shape: BoxSpec {
             name: "box".into(),
@@ -149,8 +150,10 @@ fn obstacle_on_the_path_ends_in_a_safe_stop_without_collision() {
     assert_eq!(r.base_collisions, Some(0), "the base hit the obstacle");
     let last = r.safe_stops.last().unwrap();
     assert!(last.terminal);
-    assert_eq!(last.reason, SafeStopReason::ObstacleBlocking);
+    // The floor behind the box is hidden: no detour over it.
+    assert_eq!(last.reason, SafeStopReason::NoDetour);
     assert_eq!(last.stage, Stage::Subgoals);
+    assert!(r.detours.is_empty());
     // The base ended standing in front of the box, not past it.
     let end = run.trace.last().unwrap();
     let front_x = end.true_xy_yaw.0 + 0.35;
@@ -235,6 +238,15 @@ fn a_configuration_file_written_by_0_1_still_reads_and_means_the_same() {
             "max_reverse_speed_m_s = 0.1",
             "stall_window_s = 3.0",
             "stall_min_progress_m = 0.02",
+            "unseen_is_obstacle = true",
+            "seen_memory_s = 60.0",
+            "seen_range_m = 2.5",
+            "clear_at_start_m = 1.0",
+            "[detour]",
+            "max_detours = 2",
+            "range_m = 2.0",
+            "back_off_m = 0.25",
+            "resume_margin_m = 0.4",
         ]
     );
 }
@@ -442,13 +454,21 @@ fn drawer_with_a_low_box() -> Scenario {
 }
 
 #[test]
-fn a_box_that_left_the_view_is_remembered_and_never_touched() {
-    let r = run(&drawer_with_a_low_box(), 1, false).report;
+fn a_box_that_left_the_view_is_remembered_never_touched_and_driven_around() {
+    // Without detours the approach ends in front of it.
+    let mut config = MissionConfig::default();
+    config.detour.enabled = false;
+    let r = run_with(&drawer_with_a_low_box(), &config, 1, false).report;
     assert!(!r.navigation_success);
     let last = r.safe_stops.last().unwrap();
     assert!(last.terminal && last.stage == Stage::Approach, "{last:?}");
     assert_eq!(last.reason, SafeStopReason::ObstacleBlocking);
     // Without the obstacle memory: 2 940 contact steps until the stall stop.
+    assert_eq!(r.base_collisions, Some(0));
+    // With them (the default), around it to the ready pose.
+    let r = run(&drawer_with_a_low_box(), 1, false).report;
+    assert!(r.success, "{:?}", r.safe_stops);
+    assert_eq!(r.detours.len(), 1, "{:?}", r.detours);
     assert_eq!(r.base_collisions, Some(0));
 }
 
@@ -457,6 +477,7 @@ fn a_box_below_the_cameras_view_stalls_the_approach_into_a_safe_stop() {
     // Without the obstacle memory only the stall detection stops the base.
     let mut config = MissionConfig::default();
     config.perception.obstacle_memory_s = 0.0;
+    config.safety.unseen_is_obstacle = false;
     let r = run_with(&drawer_with_a_low_box(), &config, 1, false).report;
     assert!(!r.navigation_success);
     let last = r.safe_stops.last().unwrap();

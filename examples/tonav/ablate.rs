@@ -24,6 +24,8 @@ struct Cell {
     ready: u32,
     task: u32,
     collisions: u32,
+    /// Runs that drove at least one detour.
+    detoured: u32,
     errors: u32,
     /// Sum of |lateral error| at the end over the runs that reached Ready, m.
     lateral_sum_m: f64,
@@ -60,6 +62,7 @@ impl Cell {
         self.ready += u32::from(r.navigation_success);
         self.task += u32::from(r.success);
         self.collisions += u32::from(r.base_collisions.unwrap_or(0) > 0);
+        self.detoured += u32::from(!r.detours.is_empty());
         if r.navigation_success {
             if let Some(e) = r.final_pose_error {
                 self.lateral_sum_m += e.lateral_error_m.abs();
@@ -91,6 +94,7 @@ impl Cell {
         self.ready += o.ready;
         self.task += o.task;
         self.collisions += o.collisions;
+        self.detoured += o.detoured;
         self.errors += o.errors;
         self.lateral_sum_m += o.lateral_sum_m;
         self.yaw_sum_rad += o.yaw_sum_rad;
@@ -130,7 +134,7 @@ pub(crate) fn condition_arg() -> Arg {
         .help(
             "Ablation conditions: hard = latency, obstacle and contact (each with the \
              variants it separates); all = nominal (every variant on the unchanged \
-             scenarios) and off_normal too",
+             scenarios), off_normal and detour too",
         )
 }
 
@@ -242,7 +246,7 @@ pub(crate) fn ablate(
     let cells = cells.into_inner().unwrap_or_default();
     let names: Vec<String> = scenarios.iter().map(|s| s.name.clone()).collect();
     type Pick = fn(&Cell) -> String;
-    let tables: [(&str, Pick); 12] = [
+    let tables: [(&str, Pick); 13] = [
         ("Table I (navigation SR): Ready reached", |c| {
             format!("{}/{}", c.ready, c.runs)
         }),
@@ -251,6 +255,9 @@ pub(crate) fn ablate(
         }),
         ("runs with a base collision", |c| {
             format!("{}/{}", c.collisions, c.runs)
+        }),
+        ("runs that drove a detour", |c| {
+            format!("{}/{}", c.detoured, c.runs)
         }),
         (
             "mean |lateral error| at the end of runs that reached Ready, m",

@@ -16,6 +16,7 @@
 //! | `obstacle` | a 0.12 × 0.12 × 1.0 m post on the approach path, up to 5 cm off its axis | full, safety filter off |
 //! | `contact`  | the demonstration played 2x faster, the object's resistance (mass, friction, damping, spring) doubled | full, kd = 0 |
 //! | `off_normal` | the approach takes over 15–45° off the object's normal and up to 0.3 m aside of that ray ([`OffNormalHandover`]) | full (the paper's AAM), with face-normal alignment |
+//! | `detour` | the approach takes over on the object's normal 1 m farther back, a 0.12 × 0.12 × 1.0 m post 0.15–0.22 m beside its path (in the body's way, beside the camera's line of sight) with room behind it | full (detours on), detour off |
 //!
 //! ```no_run
 //! use tonav::sim::Scenario;
@@ -57,17 +58,21 @@ pub enum AblationVariant {
     /// The approach also aligns the base with the object's face normal
     /// (`[approach.alignment]` with its defaults).
     NormalAligned,
+    /// No detour: an obstacle that blocks the approach ends the mission
+    /// (`detour.enabled = false`).
+    DetourOff,
 }
 
 impl AblationVariant {
     /// Every variant.
-    pub const ALL: [Self; 6] = [
+    pub const ALL: [Self; 7] = [
         Self::Full,
         Self::DelayTransform,
         Self::DelayUncompensated,
         Self::SafetyOff,
         Self::PositionOnly,
         Self::NormalAligned,
+        Self::DetourOff,
     ];
 
     /// The row label.
@@ -80,6 +85,7 @@ impl AblationVariant {
             Self::SafetyOff => "safety filter off",
             Self::PositionOnly => "impedance kd = 0 (position only)",
             Self::NormalAligned => "with face-normal alignment",
+            Self::DetourOff => "detour off",
         }
     }
 
@@ -95,6 +101,7 @@ impl AblationVariant {
                 config.manipulation.velocity_term = false;
             }
             Self::NormalAligned => config.approach.alignment = Some(NormalAlignment::default()),
+            Self::DetourOff => config.detour.enabled = false,
         }
     }
 }
@@ -112,16 +119,19 @@ pub enum AblationCondition {
     Contact,
     /// The approach takes over off the object's face normal.
     OffNormal,
+    /// A low box on a longer approach path, with room to pass it.
+    Detour,
 }
 
 impl AblationCondition {
     /// Every condition.
-    pub const ALL: [Self; 5] = [
+    pub const ALL: [Self; 6] = [
         Self::Nominal,
         Self::Latency,
         Self::Obstacle,
         Self::Contact,
         Self::OffNormal,
+        Self::Detour,
     ];
 
     /// The short name (`--condition NAME`).
@@ -133,6 +143,7 @@ impl AblationCondition {
             Self::Obstacle => "obstacle",
             Self::Contact => "contact",
             Self::OffNormal => "off_normal",
+            Self::Detour => "detour",
         }
     }
 
@@ -163,6 +174,12 @@ impl AblationCondition {
                 "the approach takes over 15-45 deg off the object's face normal (random side), \
                  shifted up to 0.3 m across that ray, facing the object"
             }
+            Self::Detour => {
+                "the approach takes over on the object's face normal 1 m farther back; a 0.12 x \
+                 0.12 x 1.0 m post 0.15-0.22 m beside its path (in the body's way, beside the \
+                 camera's line of sight; near face >= 0.5 m ahead, far face >= 0.9 m before \
+                 the ready pose's front)"
+            }
         }
     }
 
@@ -176,6 +193,7 @@ impl AblationCondition {
             Self::Obstacle => &[V::Full, V::SafetyOff],
             Self::Contact => &[V::Full, V::PositionOnly],
             Self::OffNormal => &[V::Full, V::NormalAligned],
+            Self::Detour => &[V::Full, V::DetourOff],
         }
     }
 
@@ -210,6 +228,22 @@ impl AblationCondition {
             },
             Self::OffNormal => Perturbation {
                 off_normal_handover: Some(OffNormalHandover::default()),
+                ..Perturbation::default()
+            },
+            Self::Detour => Perturbation {
+                off_normal_handover: Some(OffNormalHandover {
+                    angle_rad: [0.0, 0.0],
+                    max_aside_m: 0.0,
+                    extra_distance_m: 1.0,
+                    ..OffNormalHandover::default()
+                }),
+                approach_obstacle: Some(ApproachObstacle {
+                    clear_of_front_m: 0.5,
+                    clear_of_ready_m: 0.9,
+                    min_lateral_offset_m: 0.15,
+                    max_lateral_offset_m: 0.22,
+                    ..ApproachObstacle::default()
+                }),
                 ..Perturbation::default()
             },
         }

@@ -437,6 +437,22 @@ pub struct SafetySettings {
     pub blocked_speed_fraction: f64,
     /// Wanted speeds below this never count as blocked, m/s. Default 0.05.
     pub blocked_min_speed_m_s: f64,
+    /// Keep the base out of floor no recent camera frame has seen (beside and behind the
+    /// camera, behind what it sees): the unseen cells next to the seen ones constrain the
+    /// filter like obstacles. Default true.
+    pub unseen_is_obstacle: bool,
+    /// With `unseen_is_obstacle`: floor seen this long ago counts as unseen again, s.
+    /// Default 60 (a mission's sub-goals and approach; the floor beside the base at the
+    /// end of a 1.75 m leg and a turn was seen ~12 s earlier); at most 600.
+    pub seen_memory_s: f64,
+    /// With `unseen_is_obstacle`: floor seen farther than this from the base is
+    /// forgotten (coming back, the base must see it again), m. Default 2.5: a 60° camera
+    /// sees 1.1 m to the side of its path within it; at most 10.
+    pub seen_range_m: f64,
+    /// With `unseen_is_obstacle`: the floor within this distance of the camera at the
+    /// start counts as seen (a forward camera cannot see beside its own body; place the
+    /// robot with this much room around it), m. Default 1.0.
+    pub clear_at_start_m: f64,
 }
 
 impl Default for SafetySettings {
@@ -458,6 +474,10 @@ impl Default for SafetySettings {
             blocked_time_s: 1.5,
             blocked_speed_fraction: 0.2,
             blocked_min_speed_m_s: 0.05,
+            unseen_is_obstacle: true,
+            seen_memory_s: 60.0,
+            seen_range_m: 2.5,
+            clear_at_start_m: 1.0,
         }
     }
 }
@@ -483,6 +503,25 @@ impl SafetySettings {
             ));
         }
         positive("safety.blocked_min_speed_m_s", self.blocked_min_speed_m_s)?;
+        non_negative("safety.clear_at_start_m", self.clear_at_start_m)?;
+        if !(self.seen_range_m > 0.0 && self.seen_range_m <= 10.0) {
+            return Err(MissionError::config(
+                "safety.seen_range_m",
+                format!(
+                    "must be in (0, 10] m, got {}",
+                    short_number(self.seen_range_m)
+                ),
+            ));
+        }
+        if !(self.seen_memory_s > 0.0 && self.seen_memory_s <= 600.0) {
+            return Err(MissionError::config(
+                "safety.seen_memory_s",
+                format!(
+                    "must be in (0, 600] s, got {}",
+                    short_number(self.seen_memory_s)
+                ),
+            ));
+        }
         let c = SafetyFilterConfig {
             max_vx_m_s: self.max_vx_m_s,
             max_vy_m_s: self.max_vy_m_s,
@@ -663,8 +702,45 @@ pub struct MissionConfig {
     pub approach: ApproachSettings,
     /// The safety filter.
     pub safety: SafetySettings,
+    /// Detours around obstacles that block the approach.
+    pub detour: DetourSettings,
     /// Manipulation.
     pub manipulation: ManipulationSettings,
+}
+
+/// Detours around an obstacle that blocks the approach (`[detour]`): when the safety
+/// filter holds the base back, the mission backs off, plans the shortest path on the
+/// remembered obstacles (and, with `safety.unseen_is_obstacle`, the seen floor) to the
+/// nearest place from which the line to the target is clear, drives it as sub-goals and
+/// resumes the approach.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DetourSettings {
+    /// `false`: a blocked approach ends the mission (`obstacle_blocking`). Default true.
+    pub enabled: bool,
+    /// At most this many detours per mission; the next block stops with `no_detour`.
+    /// Default 2.
+    pub max_detours: u32,
+    /// The path stays within this distance of where it starts, m. Default 2.0.
+    pub range_m: f64,
+    /// Reverse this far before planning (room to turn away from the obstacle), m; at
+    /// most `subgoal.max_reverse_m`. Default 0.25.
+    pub back_off_m: f64,
+    /// The detour ends at least this much farther from the target than the base stands
+    /// at `Ready` (room for the approach to settle), m. Default 0.4.
+    pub resume_margin_m: f64,
+}
+
+impl Default for DetourSettings {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            max_detours: 2,
+            range_m: 2.0,
+            back_off_m: 0.25,
+            resume_margin_m: 0.4,
+        }
+    }
 }
 
 /// The field a TOML error names when it concerns the text as a whole.
@@ -779,6 +855,25 @@ impl MissionConfig {
             .map_err(|e| MissionError::config("subgoal", e.to_string()))?;
         self.approach.to_config(None)?;
         self.safety.to_config()?;
+        let d = &self.detour;
+        if !(d.range_m > 0.0 && d.range_m <= 5.0) {
+            return Err(MissionError::config(
+                "detour.range_m",
+                format!("must be in (0, 5] m, got {}", short_number(d.range_m)),
+            ));
+        }
+        non_negative("detour.back_off_m", d.back_off_m)?;
+        if d.back_off_m > self.subgoal.max_reverse_m {
+            return Err(MissionError::config(
+                "detour.back_off_m",
+                format!(
+                    "must be at most subgoal.max_reverse_m ({} m), got {}",
+                    self.subgoal.max_reverse_m,
+                    short_number(d.back_off_m)
+                ),
+            ));
+        }
+        non_negative("detour.resume_margin_m", d.resume_margin_m)?;
         self.manipulation.gains(None)?;
         self.manipulation.executor()?;
         Ok(())

@@ -31,6 +31,7 @@ pub mod ablation;
 #[cfg(feature = "act")]
 mod act_source;
 mod config;
+mod detour;
 mod devices;
 mod error;
 #[cfg(feature = "sim")]
@@ -42,6 +43,7 @@ mod perception;
 mod pipeline;
 mod report;
 pub mod robot;
+mod sensed_region;
 #[cfg(feature = "sim")]
 pub mod sim;
 mod stages;
@@ -52,8 +54,9 @@ pub use act_source::{
     MAX_ASPECT_MISMATCH, STATE_KEY, check_robot_fit,
 };
 pub use config::{
-    ApproachSettings, DelaySetting, FILTER_HISTORY_TICKS, FilterSettings, LoopSettings,
-    ManipulationSettings, MissionConfig, PerceptionSettings, SafetySettings, SubgoalSettings,
+    ApproachSettings, DelaySetting, DetourSettings, FILTER_HISTORY_TICKS, FilterSettings,
+    LoopSettings, ManipulationSettings, MissionConfig, PerceptionSettings, SafetySettings,
+    SubgoalSettings,
 };
 pub use devices::{
     ArmChunk, CHUNK_LEN, ChunkSource, DemonstratorSource, Monitor, Robot, TickRecord,
@@ -61,7 +64,7 @@ pub use devices::{
 pub use error::MissionError;
 pub use pipeline::{MissionStart, MissionTask, pose_error, run_mission, step_text};
 pub use report::{
-    ChunkRejectionRecord, ManipulationMetrics, ManipulationSourceKind, MissionReport,
+    ChunkRejectionRecord, DetourRecord, ManipulationMetrics, ManipulationSourceKind, MissionReport,
     PerceptionMetrics, PlannerKind, PolicyLatency, PolicyVelocitySource, PoseError, SafeStopReason,
     SafeStopRecord, Stage, StageRecord, format_table,
 };

@@ -12,11 +12,14 @@
 //! [`SEEN_PAST_TOLERANCE_M`] beyond it (whatever was there has gone). A point out of the
 //! image, behind the camera, occluded by something nearer, or at a pixel without valid
 //! depth (a dropout, or nearer than the sensor's minimum range) is kept, until it is
-//! older than `memory_s` or farther than `range_m` from the base. At most
+//! older than `memory_s` or farther than `range_m` from the base. A point within
+//! `keep_m` of the footprint ([`ObstacleMemory::keeping_near`]) does not age while the
+//! base stands beside it: forgetting it would let the base drive into it. At most
 //! [`MEMORY_POINTS`] are kept, the newest first.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
+use tonav_control::Footprint;
 use tonav_core::nalgebra::Point3;
 use tonav_core::{CameraIntrinsics, DepthRange, Pose3, TimeDelta, Timestamp};
 
@@ -44,21 +47,38 @@ pub(crate) struct FrameView<'a> {
     pub(crate) world_from_camera: Pose3,
 }
 
+/// What a frame shows in the direction of a point.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Sight {
+    /// The point's depth along the optical axis, m.
+    pub(crate) point_depth_m: f64,
+    /// The frame's valid depth at the point's pixel, m.
+    pub(crate) surface_depth_m: f64,
+}
+
 impl FrameView<'_> {
-    /// Whether this frame sees past `world_point` (it is gone).
-    fn sees_past(&self, world_point: &Point3<f64>) -> bool {
+    /// What the frame shows towards `world_point`; `None` when the point projects
+    /// outside the image or behind the camera, or its pixel has no valid depth.
+    pub(crate) fn sight(&self, world_point: &Point3<f64>) -> Option<Sight> {
         let pc = self.world_from_camera.inverse_transform_point(world_point);
-        let Some(uv) = self.intrinsics.project(&pc) else {
-            return false;
-        };
+        let uv = self.intrinsics.project(&pc)?;
         if !self.intrinsics.contains(&uv) {
-            return false;
+            return None;
         }
         let (w, h) = self.intrinsics.size();
         let u = (uv.x.round().max(0.0) as usize).min(w as usize - 1);
         let v = (uv.y.round().max(0.0) as usize).min(h as usize - 1);
         let d = f64::from(self.depth_m[v * w as usize + u]);
-        self.range.contains(d) && d > pc.z + SEEN_PAST_TOLERANCE_M
+        self.range.contains(d).then_some(Sight {
+            point_depth_m: pc.z,
+            surface_depth_m: d,
+        })
+    }
+
+    /// Whether this frame sees past `world_point` (it is gone).
+    fn sees_past(&self, world_point: &Point3<f64>) -> bool {
+        self.sight(world_point)
+            .is_some_and(|s| s.surface_depth_m > s.point_depth_m + SEEN_PAST_TOLERANCE_M)
     }
 }
 
@@ -74,8 +94,11 @@ fn voxel_of(p: &Point3<f64>) -> Voxel {
 pub(crate) struct ObstacleMemory {
     memory_s: f64,
     range_m: f64,
-    /// Per cell: the point (odometry frame) and when it was last seen.
+    /// Per cell: the point (odometry frame) and when it was last seen (or the base last
+    /// stood beside it).
     cells: HashMap<Voxel, (Timestamp, Point3<f64>)>,
+    /// Points this close to the footprint do not age, m.
+    keep_near: Option<(Footprint, f64)>,
 }
 
 impl ObstacleMemory {
@@ -86,6 +109,15 @@ impl ObstacleMemory {
             memory_s,
             range_m,
             cells: HashMap::new(),
+            keep_near: None,
+        }
+    }
+
+    /// The memory, but points within `keep_m` of `footprint` (base frame) do not age.
+    pub(crate) fn keeping_near(self, footprint: Footprint, keep_m: f64) -> Self {
+        Self {
+            keep_near: Some((footprint, keep_m)),
+            ..self
         }
     }
 
@@ -110,15 +142,26 @@ impl ObstacleMemory {
             return points;
         }
         let base_xy = world_from_base.translation.vector.xy();
+        let base_from_world = world_from_base.inverse();
+        if let Some((footprint, keep_m)) = &self.keep_near {
+            for (seen, p) in self.cells.values_mut() {
+                if footprint.distance_to_point(&(base_from_world * *p)) <= *keep_m {
+                    *seen = now;
+                }
+            }
+        }
         let (memory_s, range_m) = (self.memory_s, self.range_m);
         self.cells.retain(|_, (seen, p)| {
             let age = now.checked_since(*seen).map_or(0.0, TimeDelta::as_secs_f64);
             age <= memory_s && (p.coords.xy() - base_xy).norm() <= range_m && !view.sees_past(p)
         });
+        let mut in_cloud = HashSet::with_capacity(cloud_base.len());
         for p in cloud_base {
             let w = world_from_base * p;
             if (w.coords.xy() - base_xy).norm() <= range_m {
-                self.cells.insert(voxel_of(&w), (now, w));
+                let voxel = voxel_of(&w);
+                self.cells.insert(voxel, (now, w));
+                in_cloud.insert(voxel);
             }
         }
         if self.cells.len() > MEMORY_POINTS {
@@ -130,12 +173,11 @@ impl ObstacleMemory {
                 self.cells.remove(k);
             }
         }
-        let base_from_world = world_from_base.inverse();
         points.extend(
             self.cells
-                .values()
-                .filter(|(seen, _)| *seen != now)
-                .map(|(_, p)| base_from_world * p),
+                .iter()
+                .filter(|(voxel, _)| !in_cloud.contains(*voxel))
+                .map(|(_, (_, p))| base_from_world * p),
         );
         points
     }

@@ -10,7 +10,7 @@
 use std::collections::VecDeque;
 
 use tonav_control::{Footprint, Obstacle, nearest_points_as_obstacles};
-use tonav_core::nalgebra::{Point2, Point3, Vector3};
+use tonav_core::nalgebra::{Point2, Point3, Vector2, Vector3};
 use tonav_core::{
     CameraIntrinsics, DepthImage, DepthRange, Mask, MaskObservation, Pose3, Timestamp,
 };
@@ -20,6 +20,7 @@ use tonav_filter::{
 use tonav_hw::RgbdFrame;
 
 use super::obstacle_memory::{FrameView, ObstacleMemory};
+use super::sensed_region::{SensedRegion, SensedRegionConfig};
 use super::{MissionError, PerceptionSettings};
 
 /// The latest camera frames' depth, kept until the segmenter answers for them.
@@ -28,6 +29,24 @@ pub(crate) const DEPTH_FRAMES: usize = 24;
 /// At most this many of a mask's depth pixels go into its plane fit (a regular
 /// subsample of the mask): the fit's cost grows with them, its accuracy barely.
 pub(crate) const MAX_PLANE_POINTS: usize = 256;
+
+/// Remembered obstacle points within the safety margin and this much more of the
+/// footprint do not age while the base stands beside them, m (the base stops at the
+/// margin: a band to back away in).
+pub(crate) const KEEP_BEYOND_MARGIN_M: f64 = 0.1;
+
+/// What the safety filter needs from the front end.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ObstacleSetup {
+    /// The filter's footprint (base frame).
+    pub(crate) footprint: Footprint,
+    /// Obstacles farther than this from the footprint are not kept, m.
+    pub(crate) influence_m: f64,
+    /// The filter's margin, m.
+    pub(crate) margin_m: f64,
+    /// With a sensed region, the floor no recent frame has seen is kept as obstacles too.
+    pub(crate) sensed: Option<SensedRegionConfig>,
+}
 
 /// What a camera frame was.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -84,16 +103,19 @@ pub(crate) struct PerceptionFrontEnd {
     depth_ring: VecDeque<(Timestamp, Pose3, Vec<f32>)>,
     scratch: Vec<f32>,
     obstacles: Vec<Obstacle>,
+    /// The newest cloud and the remembered points, odometry frame.
+    points_odom: Vec<Point3<f64>>,
     clearance_m: f64,
     memory: ObstacleMemory,
+    sensed: Option<SensedRegion>,
     plane_fitter: Option<PlaneFitter<f64>>,
     plane_points: Vec<Point3<f64>>,
 }
 
 impl PerceptionFrontEnd {
-    /// A front end for a camera with `intrinsics` mounted at `base_from_camera`;
-    /// obstacles within `influence_m` of `footprint` are kept for the safety filter.
-    /// With `plane_fit`, each sighting also carries the plane fit of its mask's depth.
+    /// A front end for a camera with `intrinsics` mounted at `base_from_camera`, keeping
+    /// the obstacles `safety` asks for. With `plane_fit`, each sighting also carries the
+    /// plane fit of its mask's depth.
     ///
     /// # Errors
     /// [`MissionError::Config`] for a bad depth range or plane-fit configuration.
@@ -101,10 +123,15 @@ impl PerceptionFrontEnd {
         settings: &PerceptionSettings,
         intrinsics: CameraIntrinsics,
         base_from_camera: Pose3,
-        footprint: Footprint,
-        influence_m: f64,
+        safety: ObstacleSetup,
         plane_fit: Option<PlaneFitConfig<f64>>,
     ) -> Result<Self, MissionError> {
+        let ObstacleSetup {
+            footprint,
+            influence_m,
+            margin_m,
+            sensed,
+        } = safety;
         let range = DepthRange::new(settings.min_depth_m, settings.max_depth_m)
             .map_err(|e| MissionError::config("perception.min_depth_m", e.to_string()))?;
         let plane_fitter = plane_fit
@@ -124,11 +151,14 @@ impl PerceptionFrontEnd {
             depth_ring: VecDeque::with_capacity(DEPTH_FRAMES),
             scratch: vec![0.0; (w as usize) * (h as usize)],
             obstacles: Vec::new(),
+            points_odom: Vec::new(),
             clearance_m: f64::INFINITY,
             memory: ObstacleMemory::new(
                 settings.obstacle_memory_s,
                 settings.obstacle_memory_range_m,
-            ),
+            )
+            .keeping_near(footprint, margin_m + KEEP_BEYOND_MARGIN_M),
+            sensed: sensed.map(|c| SensedRegion::new(&c, footprint)),
             plane_points: Vec::with_capacity(if plane_fitter.is_some() {
                 MAX_PLANE_POINTS
             } else {
@@ -138,10 +168,27 @@ impl PerceptionFrontEnd {
         })
     }
 
-    /// The obstacles near the footprint (base frame): the newest frame's depth cloud and
-    /// the remembered points that left the view.
+    /// The obstacles near the footprint (base frame): the newest frame's depth cloud, the
+    /// remembered points that left the view and, with a sensed region, the unseen floor
+    /// next to the seen.
     pub(crate) fn obstacles(&self) -> &[Obstacle] {
         &self.obstacles
+    }
+
+    /// The safety filter's footprint (base frame).
+    pub(crate) fn footprint(&self) -> &Footprint {
+        &self.footprint
+    }
+
+    /// The newest frame's depth cloud and the remembered points, odometry frame, m.
+    pub(crate) fn obstacle_points_odom(&self) -> &[Point3<f64>] {
+        &self.points_odom
+    }
+
+    /// Whether the floor at `xy` (odometry frame) has been seen; `None` without a
+    /// sensed region.
+    pub(crate) fn floor_seen(&self, xy: &Vector2<f64>) -> Option<bool> {
+        self.sensed.as_ref().map(|r| r.is_seen(xy))
     }
 
     /// Smallest clearance from the footprint to the newest depth cloud and the remembered
@@ -183,9 +230,19 @@ impl PerceptionFrontEnd {
             range: &self.range,
             world_from_camera,
         };
-        let points = self
+        let mut points = self
             .memory
             .update(frame.stamp, world_from_base, &view, &cloud);
+        self.points_odom.clear();
+        self.points_odom
+            .extend(points.iter().map(|p| world_from_base * p));
+        // Anything between the obstacle heights can hit the base, whatever part of it
+        // the camera saw (a pitched-up camera sees a post's top only): a column, at the
+        // footprint's height.
+        let z = self.footprint.centre_m().z;
+        for p in &mut points {
+            p.z = z;
+        }
         let radius = self.settings.obstacle_radius_m;
         self.clearance_m = points
             .iter()
@@ -199,6 +256,11 @@ impl PerceptionFrontEnd {
             self.settings.obstacle_max_points,
         )
         .unwrap_or_default();
+        if let Some(region) = self.sensed.as_mut() {
+            region.update(frame.stamp, world_from_base, &view);
+            self.obstacles
+                .extend(region.unseen_obstacles(world_from_base, self.influence_m));
+        }
         self.depth_ring
             .push_back((frame.stamp, world_from_camera, depth));
         let every = u64::from(self.settings.segment_every_frames.max(1));
@@ -433,8 +495,12 @@ pub(super) mod tests {
             &settings,
             intrinsics(),
             base_from_camera(),
-            footprint,
-            1.0,
+            ObstacleSetup {
+                footprint,
+                influence_m: 1.0,
+                margin_m: 0.05,
+                sensed: None,
+            },
             Some(PlaneFitConfig::default()),
         )
         .unwrap()
@@ -548,8 +614,13 @@ pub(super) mod tests {
             &PerceptionSettings::default(),
             intrinsics(),
             base_from_camera(),
-            Footprint::cuboid(&Isometry3::identity(), Vector3::new(0.3, 0.2, 0.2)).unwrap(),
-            1.0,
+            ObstacleSetup {
+                footprint: Footprint::cuboid(&Isometry3::identity(), Vector3::new(0.3, 0.2, 0.2))
+                    .unwrap(),
+                influence_m: 1.0,
+                margin_m: 0.05,
+                sensed: None,
+            },
             None,
         )
         .unwrap();

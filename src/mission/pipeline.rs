@@ -3,21 +3,23 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use tonav_control::{AamMode, Footprint, NormalEstimate, SafetyFilter, SafetyVerdict, planar_pose};
-use tonav_core::nalgebra::{Isometry3, Point3, Vector3};
+use tonav_core::nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use tonav_core::{
     BaseTwist, CameraIntrinsics, CameraMotion, JointState, JointVector, NavStep, PIPER_ARM_JOINTS,
-    Pose3, TimeDelta, Timestamp,
+    Pose3, TimeDelta, Timestamp, wrap_angle,
 };
 use tonav_filter::{EgoMotionKf, FaceNormalConfig, FaceNormalKf, GateOutcome, PlaneFitConfig};
 use tonav_hw::{Arm, MobileBase, Pacer, RgbdCamera, Segmenter};
 
+use super::detour::{DetourGoal, DetourProblem, plan_detour};
 use super::devices::{ChunkSource, Monitor, Robot, TickRecord};
 use super::manipulation::{ManipulationPlan, ManipulationStage};
-use super::perception::{FrameOutcome, PerceptionFrontEnd, TargetSighting};
+use super::perception::{FrameOutcome, ObstacleSetup, PerceptionFrontEnd, TargetSighting};
 use super::report::{
-    ManipulationMetrics, ManipulationSourceKind, MissionReport, PerceptionMetrics, PlannerKind,
-    PoseError, SafeStopReason, SafeStopRecord, Stage, StageRecord,
+    DetourRecord, ManipulationMetrics, ManipulationSourceKind, MissionReport, PerceptionMetrics,
+    PlannerKind, PoseError, SafeStopReason, SafeStopRecord, Stage, StageRecord,
 };
+use super::sensed_region::SensedRegionConfig;
 use super::stages::{ApproachLimits, ApproachStage, StageStep, SubgoalStage};
 use super::{FILTER_HISTORY_TICKS, MissionConfig, MissionError};
 
@@ -74,6 +76,39 @@ pub fn step_text(step: &NavStep) -> String {
     }
 }
 
+/// Detour turns smaller than this are left out, rad (1°).
+const MIN_DETOUR_TURN_RAD: f64 = 0.017_453_292_519_943_295;
+
+/// Where a detour is to end.
+#[derive(Clone, Copy, Debug)]
+enum DetourEnd {
+    /// Where the approach can resume; the base stands `ready_distance_m` from the
+    /// target at `Ready`.
+    Target { ready_distance_m: f64 },
+    /// At a sub-goal's end, `xy` (odometry frame), heading `yaw_rad`.
+    Subgoal { xy: Vector2<f64>, yaw_rad: f64 },
+}
+
+/// Which way the base turns at the end of a detour.
+#[derive(Clone, Copy, Debug)]
+enum Facing {
+    /// Towards this point (odometry frame).
+    Towards(Vector2<f64>),
+    /// To this heading, rad.
+    Heading(f64),
+}
+
+/// How one approach attempt ended.
+enum ApproachEnd {
+    /// At `Ready`, with `(e_u, e_d)`.
+    Ready((f64, f64)),
+    /// A terminal stop.
+    Stopped(Stop),
+    /// The safety filter held it back; the base stands `ready_distance_m` from the
+    /// target at `Ready`.
+    Blocked { ready_distance_m: f64 },
+}
+
 /// A latched obstacle stop clears once the clearance exceeds the margin by this, m.
 const LATCH_CLEAR_M: f64 = 0.15;
 
@@ -127,6 +162,7 @@ struct Runner<'a, A, B, C, S, P, M> {
     perception: PerceptionMetrics,
     delay_sum_s: f64,
     safe_stops: Vec<SafeStopRecord>,
+    detours: Vec<DetourRecord>,
     open_stop: Option<usize>,
     fused_this_tick: Option<(f64, [f64; 3])>,
 }
@@ -334,8 +370,10 @@ where
         let out = filter.filter(desired, self.period, self.front_end.obstacles());
         let want = desired.vx_m_s.hypot(desired.vy_m_s);
         let got = out.twist.vx_m_s.hypot(out.twist.vy_m_s);
-        let throttled = matches!(out.verdict, SafetyVerdict::Modified { .. })
-            && want > s.blocked_min_speed_m_s
+        let throttled = matches!(
+            out.verdict,
+            SafetyVerdict::Modified { .. } | SafetyVerdict::BrakedBeyondLimits { .. }
+        ) && want > s.blocked_min_speed_m_s
             && got < s.blocked_speed_fraction * want;
         if matches!(out.verdict, SafetyVerdict::Stopped(_)) {
             self.blocked.latched = true;
@@ -429,6 +467,7 @@ where
         let mut stage = SubgoalStage::new(self.config.subgoal, plan)?;
         while let Some((i, n, step)) = stage.start_next(self.now, &self.odom)? {
             self.say(&format!("step {}/{n}: {}", i + 1, step_text(&step)));
+            let (x0, y0, yaw0) = planar_pose(&self.odom);
             loop {
                 self.next_tick()?;
                 self.perceive()?;
@@ -443,7 +482,21 @@ where
                 let (twist, blocked) = self.safe_twist(&desired);
                 if blocked {
                     let reason = stage.blocked();
-                    return Ok(Err(self.terminal_stop(reason)?));
+                    let ahead = match step {
+                        NavStep::Forward { metres } if metres > 0.0 => Some(metres),
+                        _ => None,
+                    };
+                    let Some(metres) = ahead.filter(|_| self.config.detour.enabled) else {
+                        return Ok(Err(self.terminal_stop(reason)?));
+                    };
+                    let end = DetourEnd::Subgoal {
+                        xy: Vector2::new(x0, y0) + Vector2::new(yaw0.cos(), yaw0.sin()) * metres,
+                        yaw_rad: yaw0,
+                    };
+                    if let Err(stop) = self.detour(end)? {
+                        return Ok(Err(stop));
+                    }
+                    break;
                 }
                 self.send_twist(&twist)?;
                 self.record(None, None, None);
@@ -454,13 +507,130 @@ where
     }
 
     /// The AAM approach through the approach stage; `Ok(Ok(errors at Ready))` once
-    /// manipulation-ready.
+    /// manipulation-ready. An obstacle that blocks it is detoured around
+    /// (`[detour]`), and the approach resumes.
     fn approach(
         &mut self,
         stand_off_m: Option<f64>,
     ) -> Result<Result<(f64, f64), Stop>, MissionError> {
+        loop {
+            match self.approach_until_blocked(stand_off_m, self.config.detour.enabled)? {
+                ApproachEnd::Ready(errors) => return Ok(Ok(errors)),
+                ApproachEnd::Stopped(stop) => return Ok(Err(stop)),
+                ApproachEnd::Blocked { ready_distance_m } => {
+                    if let Err(stop) = self.detour(DetourEnd::Target { ready_distance_m })? {
+                        return Ok(Err(stop));
+                    }
+                }
+            }
+        }
+    }
+
+    /// Backs off, plans a path around what blocks the way to `end` ([`plan_detour`]) and
+    /// drives it as sub-goals; `Err` with the terminal stop when there is none (or
+    /// `detour.max_detours` were driven already).
+    fn detour(&mut self, end: DetourEnd) -> Result<Result<(), Stop>, MissionError> {
+        let d = self.config.detour;
+        self.close_safe_stop();
+        self.blocked = Blocked {
+            since: None,
+            latched: false,
+        };
+        if self.detours.len() >= d.max_detours as usize {
+            self.say(&format!("no detour: {} already driven", self.detours.len()));
+            return Ok(Err(self.terminal_stop(SafeStopReason::NoDetour)?));
+        }
+        let (goal, facing) = match end {
+            DetourEnd::Target { ready_distance_m } => {
+                let Some(target) = self.filter.position() else {
+                    self.say("no detour: the target is not tracked");
+                    return Ok(Err(self.terminal_stop(SafeStopReason::NoDetour)?));
+                };
+                let target_xy = (self.world_from_camera() * target).coords.xy();
+                let goal = DetourGoal::SeeTarget {
+                    target_xy,
+                    resume_distance_m: ready_distance_m + d.resume_margin_m,
+                    ready_distance_m,
+                };
+                (goal, Facing::Towards(target_xy))
+            }
+            DetourEnd::Subgoal { xy, yaw_rad } => {
+                (DetourGoal::Reach { xy }, Facing::Heading(yaw_rad))
+            }
+        };
+        let (x, y, yaw) = planar_pose(&self.odom);
+        let start_xy = Vector2::new(x, y) - Vector2::new(yaw.cos(), yaw.sin()) * d.back_off_m;
+        let s = &self.config.safety;
+        let front_end = &self.front_end;
+        let seen = |xy: &Vector2<f64>| front_end.floor_seen(xy).unwrap_or(true);
+        let problem = DetourProblem {
+            start_xy,
+            goal,
+            obstacles: front_end.obstacle_points_odom(),
+            clearance_m: s.footprint_half_extents_m[1] + s.margin_m,
+            turn_clearance_m: front_end.footprint().turning_radius_m() + s.margin_m,
+            range_m: d.range_m,
+            seen: Some(&seen),
+        };
+        let Some(plan) = plan_detour(&problem) else {
+            self.say(&format!("no detour within {} m", d.range_m));
+            return Ok(Err(self.terminal_stop(SafeStopReason::NoDetour)?));
+        };
+        let mut steps = vec![NavStep::Forward {
+            metres: -d.back_off_m,
+        }];
+        // A turn to `to` from `heading` (turns under a degree left out).
+        let turn = |steps: &mut Vec<NavStep>, heading: &mut f64, to: f64| {
+            let radians = wrap_angle(to - *heading);
+            if radians.abs() > MIN_DETOUR_TURN_RAD {
+                steps.push(NavStep::Turn { radians });
+            }
+            *heading = to;
+        };
+        let (mut from, mut heading) = (start_xy, yaw);
+        for w in &plan.waypoints {
+            let v = w - from;
+            let before = steps.len();
+            turn(&mut steps, &mut heading, v.y.atan2(v.x));
+            let turned = steps.len() > before;
+            match steps.last_mut() {
+                // Straight on from the previous leg: one longer leg.
+                Some(NavStep::Forward { metres }) if !turned && *metres > 0.0 => {
+                    *metres += v.norm();
+                }
+                _ => steps.push(NavStep::Forward { metres: v.norm() }),
+            }
+            from = *w;
+        }
+        let last = match facing {
+            Facing::Towards(p) => (p.y - from.y).atan2(p.x - from.x),
+            Facing::Heading(yaw) => yaw,
+        };
+        turn(&mut steps, &mut heading, last);
+        let legs = plan.waypoints.len();
+        self.detours.push(DetourRecord {
+            t_s: self.t_s(),
+            length_m: plan.length_m,
+            legs,
+        });
+        self.say(&format!(
+            "detour: back off {:.2} m, then {:.2} m in {legs} legs",
+            d.back_off_m, plan.length_m
+        ));
+        self.subgoals(&steps)
+    }
+
+    /// The approach until `Ready`, a stop, or (with `may_detour`) the safety filter
+    /// holding it back for `approach.max_safe_stop_s`.
+    fn approach_until_blocked(
+        &mut self,
+        stand_off_m: Option<f64>,
+        may_detour: bool,
+    ) -> Result<ApproachEnd, MissionError> {
         let a = &self.config.approach;
         let cfg = a.to_config(stand_off_m)?;
+        let ready_distance_m = cfg.stand_off_m + self.robot.base_from_camera.translation.vector.x;
+        let mut held_since = None;
         let mut stage = ApproachStage::new(
             cfg,
             a.alignment,
@@ -486,7 +656,9 @@ where
             self.next_tick()?;
             self.perceive()?;
             if self.interrupted() {
-                return Ok(Err(self.terminal_stop(SafeStopReason::Interrupted)?));
+                return Ok(ApproachEnd::Stopped(
+                    self.terminal_stop(SafeStopReason::Interrupted)?,
+                ));
             }
             let estimate = self.filter.estimate();
             let normal = self.normal_estimate();
@@ -498,9 +670,14 @@ where
                     self.send_twist(&BaseTwist::ZERO)?;
                     self.record(Some(AamMode::Ready), Some((eu, ed)), None);
                     self.say(&format!("READY: e_u {eu:+.3}, e_d {:+.1} mm", ed * 1e3));
-                    return Ok(Ok((eu, ed)));
+                    return Ok(ApproachEnd::Ready((eu, ed)));
                 }
-                StageStep::Stop(reason) => return Ok(Err(self.terminal_stop(reason)?)),
+                StageStep::Stop(SafeStopReason::ObstacleBlocking) if may_detour => {
+                    return Ok(ApproachEnd::Blocked { ready_distance_m });
+                }
+                StageStep::Stop(reason) => {
+                    return Ok(ApproachEnd::Stopped(self.terminal_stop(reason)?));
+                }
             };
             if tick.mode_changed {
                 if let Some(reason) = tick.opens_stop {
@@ -514,6 +691,18 @@ where
                 }
             }
             let (twist, blocked) = self.safe_twist(&tick.twist);
+            held_since = if blocked {
+                held_since.or(Some(self.now))
+            } else {
+                None
+            };
+            // Held back for `max_safe_stop_s`, whatever the controller's stop says
+            // meanwhile (an obstacle in the view also hides the target at times).
+            if may_detour
+                && held_since.is_some_and(|t| secs_since(self.now, t) >= a.max_safe_stop_s)
+            {
+                return Ok(ApproachEnd::Blocked { ready_distance_m });
+            }
             stage.filtered(blocked);
             self.send_twist(&twist)?;
             self.record(Some(tick.mode), tick.errors, None);
@@ -674,12 +863,26 @@ where
             .map_err(|e| MissionError::device("base", &e))?
             .world_from_base;
         let aligned = config.approach.alignment.is_some();
+        let sensed = SensedRegionConfig {
+            memory_s: s.seen_memory_s,
+            range_m: s.seen_range_m,
+            heights_m: (
+                config.perception.obstacle_min_height_m,
+                config.perception.obstacle_max_height_m,
+            ),
+            margin_m: s.margin_m,
+            clear_at_start_m: s.clear_at_start_m,
+        };
         let front_end = PerceptionFrontEnd::new(
             &config.perception,
             intrinsics,
             robot.base_from_camera,
-            footprint,
-            s.influence_m,
+            ObstacleSetup {
+                footprint,
+                influence_m: s.influence_m,
+                margin_m: s.margin_m,
+                sensed: (s.enabled && s.unseen_is_obstacle).then_some(sensed),
+            },
             aligned.then(PlaneFitConfig::default),
         )?;
         let face_normal = if aligned {
@@ -720,6 +923,7 @@ where
             perception: PerceptionMetrics::default(),
             delay_sum_s: 0.0,
             safe_stops: Vec::new(),
+            detours: Vec::new(),
             open_stop: None,
             fused_this_tick: None,
         })
@@ -853,6 +1057,7 @@ where
             manipulation_success,
             manipulation: outcome.manipulation,
             perception,
+            detours: self.detours,
             duration_s: end_t,
             success,
         }

@@ -154,6 +154,9 @@ pub enum SafeStopReason {
     SafetyFilterStopped,
     /// The safety filter held the base back from an obstacle for too long.
     ObstacleBlocking,
+    /// An obstacle blocked the approach and no detour around it exists within
+    /// `detour.range_m` (or `detour.max_detours` were already driven).
+    NoDetour,
     /// A sub-goal did not finish in time.
     SubgoalTimeout,
     /// A sub-goal made no progress.
@@ -171,9 +174,10 @@ pub enum SafeStopReason {
 
 impl SafeStopReason {
     /// The mission's own reasons (besides [`SafeStopReason::Controller`]).
-    const MISSION: [Self; 8] = [
+    const MISSION: [Self; 9] = [
         Self::SafetyFilterStopped,
         Self::ObstacleBlocking,
+        Self::NoDetour,
         Self::SubgoalTimeout,
         Self::SubgoalBlocked,
         Self::ApproachTimeout,
@@ -207,6 +211,7 @@ impl SafeStopReason {
             Self::Controller(r) => r.as_str(),
             Self::SafetyFilterStopped => "safety_filter_stopped",
             Self::ObstacleBlocking => "obstacle_blocking",
+            Self::NoDetour => "no_detour",
             Self::SubgoalTimeout => "subgoal_timeout",
             Self::SubgoalBlocked => "subgoal_blocked",
             Self::ApproachTimeout => "approach_timeout",
@@ -247,6 +252,7 @@ impl core::fmt::Display for SafeStopReason {
             Self::Controller(r) => return r.fmt(f),
             Self::SafetyFilterStopped => "safety filter stopped",
             Self::ObstacleBlocking => "obstacle blocking",
+            Self::NoDetour => "obstacle blocking, no detour",
             Self::SubgoalTimeout => "sub-goal timeout",
             Self::SubgoalBlocked => "sub-goal blocked",
             Self::ApproachTimeout => "approach timeout",
@@ -393,6 +399,17 @@ pub struct PerceptionMetrics {
     pub normals_unusable: u32,
 }
 
+/// One detour around an obstacle that blocked the approach.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DetourRecord {
+    /// When it was planned, s from the mission's start.
+    pub t_s: f64,
+    /// The planned path's length (after the back-off), m.
+    pub length_m: f64,
+    /// Its straight legs.
+    pub legs: usize,
+}
+
 /// The whole mission's report.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MissionReport {
@@ -431,6 +448,10 @@ pub struct MissionReport {
     pub manipulation: Option<ManipulationMetrics>,
     /// Perception figures.
     pub perception: PerceptionMetrics,
+    /// The detours driven around obstacles that blocked the approach (absent from
+    /// reports written before detours, read as none).
+    #[serde(default)]
+    pub detours: Vec<DetourRecord>,
     /// Total mission time, s.
     pub duration_s: f64,
     /// Whether the whole mission succeeded: Ready reached and the task done (or, where

@@ -29,7 +29,7 @@ pub use impedance::{
 #[cfg(feature = "qp")]
 pub use safety::{
     Footprint, Obstacle, SafetyFilter, SafetyFilterConfig, SafetyOutput, SafetyVerdict,
-    SolverFailure, StopReason, nearest_points_as_obstacles,
+    SolverFailure, StopReason, nearest_point_indices, nearest_points_as_obstacles,
 };
 pub use subgoal::{StepOverrides, SubgoalConfig, SubgoalExecutor, SubgoalStatus};
 /// The MIT command ranges (defined in `tonav-core` with the Piper's other facts).

@@ -18,8 +18,10 @@
 //! rather than for the single closest point, keep a face contact from being traded
 //! against a yaw rate that would swing a corner into the obstacle. The QP is solved with
 //! clarabel. If `u_des` already satisfies every constraint it is returned bit-exactly
-//! without solving. If the QP is infeasible or the solver does not report `Solved`, the
-//! output is a stop (zero twist) with the reason.
+//! without solving. If no twist within the acceleration limits meets the barrier rows,
+//! the QP is solved again within the velocity limits alone (braking harder than the
+//! limits, [`SafetyVerdict::BrakedBeyondLimits`]); if that is infeasible too, or the
+//! solver does not report `Solved`, the output is a stop (zero twist) with the reason.
 //!
 //! Obstacles are given in the base frame at the time of the command (a depth cloud in
 //! the camera frame goes through `base_from_camera` first, then
@@ -95,6 +97,32 @@ impl Footprint {
         }
     }
 
+    /// The box's centre in the base frame, m.
+    #[must_use]
+    pub fn centre_m(&self) -> Point3<f64> {
+        let t = self.pose.translation;
+        Point3::new(f64::from(t.x), f64::from(t.y), f64::from(t.z))
+    }
+
+    /// How far ahead the box reaches: the largest `x` of its corners in the base frame, m.
+    #[must_use]
+    pub fn front_m(&self) -> f64 {
+        self.corners()
+            .iter()
+            .map(|c| c[0])
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// The radius of the smallest vertical cylinder about the base origin that holds the
+    /// box: how far the footprint reaches when the base turns in place, m.
+    #[must_use]
+    pub fn turning_radius_m(&self) -> f64 {
+        self.corners()
+            .iter()
+            .map(|c| c[0].hypot(c[1]))
+            .fold(0.0, f64::max)
+    }
+
     /// The eight corners of the box in the base frame, m.
     fn corners(&self) -> [[f64; 3]; 8] {
         let h = self.cuboid.half_extents;
@@ -131,6 +159,8 @@ enum Geometry {
 pub struct Obstacle {
     geometry: Geometry,
     pose: Pose,
+    /// Space that is unknown rather than occupied: the barrier is clamped at zero.
+    unknown: bool,
 }
 
 impl Obstacle {
@@ -147,6 +177,7 @@ impl Obstacle {
         Ok(Self {
             geometry: Geometry::Cuboid(cuboid),
             pose,
+            unknown: false,
         })
     }
 
@@ -175,6 +206,21 @@ impl Obstacle {
         Ok(Self {
             geometry: Geometry::Ball(Ball::new(radius_m as f32)),
             pose: Pose::from_translation(to_parry_point(position_m)),
+            unknown: false,
+        })
+    }
+
+    /// A point of space that is unknown rather than occupied (floor the camera has not
+    /// seen), with `radius_m` as in [`Obstacle::point`]: the footprint may not move
+    /// towards it once within the margin, but is never pushed away from it (its barrier
+    /// `h` is clamped at zero, so standing still always satisfies it).
+    ///
+    /// # Errors
+    /// As [`Obstacle::point`].
+    pub fn unknown_point(position_m: &Point3<f64>, radius_m: f64) -> Result<Self, ControlError> {
+        Ok(Self {
+            unknown: true,
+            ..Self::point(position_m, radius_m)?
         })
     }
 
@@ -205,6 +251,7 @@ impl Obstacle {
         Ok(Self {
             geometry: Geometry::Hull(hull),
             pose: Pose::IDENTITY,
+            unknown: false,
         })
     }
 
@@ -217,20 +264,18 @@ impl Obstacle {
     }
 }
 
-/// The `max_count` points of a depth cloud (base frame) closest to the footprint and
-/// within `influence_m`, as point obstacles of radius `radius_m`, closest first (ties by
-/// index). Points that are not finite are skipped. Cost: one parry3d point query per
-/// point plus a linear-time selection, so subsample a full depth image first.
-///
-/// # Errors
-/// [`ControlError::InvalidConfig`] for a negative or non-finite radius.
-pub fn nearest_points_as_obstacles(
+/// The indices of the `max_count` points (base frame) closest to the footprint within
+/// `influence_m` of it less `radius_m`, closest first (ties by index). Points that are
+/// not finite are skipped. Cost: one parry3d point query per point plus a linear-time
+/// selection, so subsample a full depth image first.
+#[must_use]
+pub fn nearest_point_indices(
     points_m: &[Point3<f64>],
     footprint: &Footprint,
     influence_m: f64,
     radius_m: f64,
     max_count: usize,
-) -> Result<Vec<Obstacle>, ControlError> {
+) -> Vec<usize> {
     let mut near: Vec<(f64, usize)> = points_m
         .iter()
         .enumerate()
@@ -245,8 +290,25 @@ pub fn nearest_points_as_obstacles(
         near.truncate(max_count);
     }
     near.sort_by(order);
-    near.into_iter()
-        .map(|(_, i)| Obstacle::point(&points_m[i], radius_m))
+    near.into_iter().map(|(_, i)| i).collect()
+}
+
+/// The `max_count` points of a depth cloud (base frame) closest to the footprint and
+/// within `influence_m`, as point obstacles of radius `radius_m`, closest first
+/// ([`nearest_point_indices`]).
+///
+/// # Errors
+/// [`ControlError::InvalidConfig`] for a negative or non-finite radius.
+pub fn nearest_points_as_obstacles(
+    points_m: &[Point3<f64>],
+    footprint: &Footprint,
+    influence_m: f64,
+    radius_m: f64,
+    max_count: usize,
+) -> Result<Vec<Obstacle>, ControlError> {
+    nearest_point_indices(points_m, footprint, influence_m, radius_m, max_count)
+        .into_iter()
+        .map(|i| Obstacle::point(&points_m[i], radius_m))
         .collect()
 }
 
@@ -342,9 +404,8 @@ impl SafetyFilterConfig {
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[non_exhaustive]
 pub enum StopReason {
-    /// No twist satisfies the limits and barrier constraints together (for example the
-    /// base is already inside the margin on opposite sides, or moving too fast towards
-    /// an obstacle to brake within the acceleration limit).
+    /// No twist within the velocity limits satisfies the barrier constraints (for
+    /// example the base is already inside the margin on opposite sides).
     Infeasible,
     /// The solver ended without a usable solution.
     SolverFailed(SolverFailure),
@@ -395,6 +456,14 @@ pub enum SafetyVerdict {
     Unchanged,
     /// The QP solution, closest to `u_des` within the constraints.
     Modified {
+        /// Number of nearby obstacles that added barrier rows to the QP.
+        barrier_constraints: usize,
+    },
+    /// No twist within the acceleration limits meets the barrier constraints (the base
+    /// is moving too fast towards an obstacle to brake within them): the twist closest
+    /// to `u_des` within the velocity limits and the barrier constraints, which brakes
+    /// harder than `max_accel_m_s2` allows but less than the full stop it replaces.
+    BrakedBeyondLimits {
         /// Number of nearby obstacles that added barrier rows to the QP.
         barrier_constraints: usize,
     },
@@ -500,6 +569,7 @@ impl SafetyFilter {
             .map_err(|_| StopReason::UnsupportedGeometry)?;
             let Some(contact) = contact else { continue };
             let h = f64::from(contact.dist) - c.margin_m;
+            let h_rows = if obstacle.unknown { h.max(0.0) } else { h };
             let n = contact.normal1;
             let n = [f64::from(n.x), f64::from(n.y), f64::from(n.z)];
             if !h.is_finite() || n.iter().any(|v| !v.is_finite()) {
@@ -515,7 +585,7 @@ impl SafetyFilter {
                 .map(support)
                 .fold(f64::NEG_INFINITY, f64::max);
             for k in &corners {
-                let h_k = h + (s_max - support(k));
+                let h_k = h_rows + (s_max - support(k));
                 if h_k > c.influence_m {
                     continue;
                 }
@@ -569,6 +639,7 @@ impl SafetyFilter {
         // maximum of a . u over the box is sum_i max(a_i lo_i, a_i hi_i)), and keep only
         // the tightest of rows with identical coefficients (corner pairs that differ in
         // height alone).
+        let barrier_rows = rows[6..].to_vec();
         let mut kept = 6;
         for r in 6..rows.len() {
             let (a, b) = rows[r];
@@ -630,7 +701,50 @@ impl SafetyFilter {
                     min_barrier_m: min_h,
                 }
             }
+            Err(StopReason::Infeasible) => {
+                self.brake_beyond_limits(&vmax, &barrier_rows, &u_des, barriers, min_h)
+            }
             Err(reason) => self.stop(reason, min_h),
+        }
+    }
+
+    /// The QP within the velocity limits alone (see [`SafetyVerdict::BrakedBeyondLimits`]).
+    fn brake_beyond_limits(
+        &mut self,
+        vmax: &[f64; 3],
+        barrier_rows: &[Row],
+        u_des: &[f64; 3],
+        barriers: usize,
+        min_h: Option<f64>,
+    ) -> SafetyOutput {
+        let mut rows: Vec<Row> = Vec::with_capacity(6 + barrier_rows.len());
+        for (i, v) in vmax.iter().enumerate() {
+            let mut e = [0.0; 3];
+            e[i] = 1.0;
+            rows.push((e, *v));
+            e[i] = -1.0;
+            rows.push((e, *v));
+        }
+        rows.extend_from_slice(barrier_rows);
+        let u = match solve(&rows, u_des) {
+            Ok(u) => polish(&rows, u_des, &u).unwrap_or(u),
+            Err(reason) => return self.stop(reason, min_h),
+        };
+        if !satisfies(&rows, &u, 1e-6) {
+            return self.stop(StopReason::SolutionViolatesConstraints, min_h);
+        }
+        let twist = BaseTwist::new(
+            u[0].clamp(-vmax[0], vmax[0]),
+            u[1].clamp(-vmax[1], vmax[1]),
+            u[2].clamp(-vmax[2], vmax[2]),
+        );
+        self.last = twist;
+        SafetyOutput {
+            twist,
+            verdict: SafetyVerdict::BrakedBeyondLimits {
+                barrier_constraints: barriers,
+            },
+            min_barrier_m: min_h,
         }
     }
 
@@ -817,7 +931,7 @@ mod tests {
     }
 
     #[test]
-    fn too_fast_to_brake_is_infeasible() {
+    fn too_fast_to_brake_within_the_limits_brakes_harder() {
         let cfg = SafetyFilterConfig::default();
         let mut f = SafetyFilter::new(cfg, Footprint::go2w()).unwrap();
         // Ramp up to 0.5 m/s with nothing around.
@@ -829,13 +943,20 @@ mod tests {
             );
         }
         // A wall appears 6 cm away: alpha h = 1.5 * 0.01 = 0.015 m/s allowed, but braking
-        // from 0.5 m/s at 1 m/s² in 10 ms only reaches 0.49 m/s.
+        // from 0.5 m/s at 1 m/s² in 10 ms only reaches 0.49 m/s: the filter brakes to
+        // the barrier's bound at once instead of stopping.
         let out = f.filter(
             &BaseTwist::new(0.5, 0.0, 0.0),
             TimeDelta::from_millis(10),
             &[wall_ahead(0.06)],
         );
-        assert_eq!(out.verdict, SafetyVerdict::Stopped(StopReason::Infeasible));
+        assert_eq!(
+            out.verdict,
+            SafetyVerdict::BrakedBeyondLimits {
+                barrier_constraints: 1
+            }
+        );
+        assert!((out.twist.vx_m_s - 1.5 * 0.01).abs() < 1e-3, "{out:?}");
     }
 
     #[test]

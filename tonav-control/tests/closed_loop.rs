@@ -642,6 +642,39 @@ mod safety {
     }
 
     #[test]
+    fn unknown_space_holds_the_base_but_never_pushes_it() {
+        let fp = Footprint::go2w();
+        let mut f = SafetyFilter::new(SafetyFilterConfig::default(), fp).unwrap();
+        let dt = TimeDelta::from_millis(50);
+        // 2 cm beside the body, inside the 5 cm margin.
+        let beside = Point3::new(0.0, 0.22 + 0.02, 0.2);
+        let occupied = Obstacle::point(&beside, 0.0).unwrap();
+        let unknown = [Obstacle::unknown_point(&beside, 0.0).unwrap()];
+        // Standing still: an occupied point pushes the base away, unknown space does not.
+        let still = BaseTwist::ZERO;
+        assert!(f.filter(&still, dt, &[occupied]).twist.vy_m_s < -1e-3);
+        f.reset();
+        let out = f.filter(&still, dt, &unknown);
+        assert_eq!(out.verdict, SafetyVerdict::Unchanged);
+        // Towards it: held; away and along it: free.
+        f.reset();
+        assert!(
+            f.filter(&BaseTwist::new(0.0, 0.01, 0.0), dt, &unknown)
+                .twist
+                .vy_m_s
+                .abs()
+                < 1e-6
+        );
+        for free in [
+            BaseTwist::new(0.0, -0.01, 0.0),
+            BaseTwist::new(0.02, 0.0, 0.0),
+        ] {
+            f.reset();
+            assert_eq!(f.filter(&free, dt, &unknown).twist, free);
+        }
+    }
+
+    #[test]
     fn convex_hull_and_points_constrain_like_boxes() {
         let fp = Footprint::go2w();
         let mut f = SafetyFilter::new(SafetyFilterConfig::default(), fp).unwrap();

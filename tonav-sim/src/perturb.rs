@@ -55,18 +55,28 @@ pub struct RandomLatencySpikes {
 /// The plan's end pose is dead-reckoned from `robot.start` through the `forward` and
 /// `turn` steps before `approach`. The box's centre lies on the line from there to the
 /// ready pose, `clear_of_front_m` beyond the base's front at the hand-over plus a
-/// uniform fraction of the remaining free length, shifted sideways by a uniform offset
-/// in `[-max_lateral_offset_m, max_lateral_offset_m]`.
+/// uniform fraction of the remaining free length (up to `clear_of_ready_m` before the
+/// base's front at the ready pose), shifted sideways by an offset of random sign and a
+/// magnitude uniform in `[min_lateral_offset_m, max_lateral_offset_m]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ApproachObstacle {
     /// Half extents (along the path, across it, up), m.
     pub half_extents_m: [f64; 3],
     /// Distance from the base front at the hand-over to the box's near face, at least, m.
     pub clear_of_front_m: f64,
+    /// Smallest sideways offset of the box's centre from the path, m (a box beside the
+    /// camera's line of sight that the base's body still hits: the camera keeps the
+    /// target in view).
+    pub min_lateral_offset_m: f64,
     /// Largest sideways offset of the box's centre from the path, m.
     pub max_lateral_offset_m: f64,
     /// Half the base's length (its front is this far ahead of its centre), m.
     pub base_half_length_m: f64,
+    /// Distance from the box's far face to the base front at the ready pose, at least,
+    /// m (0: the box may stand where the base's front will be; a larger value leaves
+    /// room to come back to the path behind the box). Where the path is too short for
+    /// both clearances, `clear_of_front_m` wins.
+    pub clear_of_ready_m: f64,
 }
 
 impl Default for ApproachObstacle {
@@ -81,8 +91,10 @@ impl Default for ApproachObstacle {
         Self {
             half_extents_m: [0.06, 0.06, 0.5],
             clear_of_front_m: 0.3,
+            min_lateral_offset_m: 0.0,
             max_lateral_offset_m: 0.05,
             base_half_length_m: 0.35,
+            clear_of_ready_m: 0.0,
         }
     }
 }
@@ -95,7 +107,7 @@ impl Default for ApproachObstacle {
 /// object (the ready pose plus its distance to `task.pose` along its heading). The start
 /// lies on the ray from the face point at an angle of random sign and a magnitude uniform
 /// in `angle_rad` off the normal, at the unperturbed hand-over's distance from the face
-/// point (shortened where needed to keep the base `wall_margin_m` inside the walls, to at
+/// point plus `extra_distance_m` (shortened where needed to keep the base `wall_margin_m` inside the walls, to at
 /// least `min_distance_m`), then shifted across the ray by a uniform offset in
 /// `[-max_aside_m, max_aside_m]`; it faces the face point. Where the drawn side leaves
 /// no room even at `min_distance_m`, the start is mirrored to the other side.
@@ -109,6 +121,9 @@ pub struct OffNormalHandover {
     pub wall_margin_m: f64,
     /// Smallest distance from the face point, m.
     pub min_distance_m: f64,
+    /// Start this much farther from the face point than the unperturbed hand-over (as
+    /// far as the walls allow), m.
+    pub extra_distance_m: f64,
 }
 
 impl Default for OffNormalHandover {
@@ -120,6 +135,7 @@ impl Default for OffNormalHandover {
             max_aside_m: 0.3,
             wall_margin_m: 0.5,
             min_distance_m: 1.0,
+            extra_distance_m: 0.0,
         }
     }
 }
@@ -150,7 +166,7 @@ impl OffNormalHandover {
                     fy + d * uy + sign * aside * ux,
                 )
             };
-            let mut d = (hx - fx).hypot(hy - fy).max(self.min_distance_m);
+            let mut d = ((hx - fx).hypot(hy - fy) + self.extra_distance_m).max(self.min_distance_m);
             while d > self.min_distance_m && !inside(at(d)) {
                 d = (d - 0.02).max(self.min_distance_m);
             }
@@ -186,8 +202,8 @@ pub struct Perturbation {
     /// A box on the approach path.
     pub approach_obstacle: Option<ApproachObstacle>,
     /// Start at a hand-over off the object's normal (replaces `robot.start` and the
-    /// plan's steps before `approach`; the obstacle is still placed from the
-    /// unperturbed plan, the heading error's turn is inserted after).
+    /// plan's steps before `approach`; the obstacle is then placed on the line from this
+    /// start, the heading error's turn is inserted after).
     pub off_normal_handover: Option<OffNormalHandover>,
     /// Play the demonstration this many times faster (its waypoint times divided by it).
     pub demo_speed_factor: Option<f64>,
@@ -265,6 +281,16 @@ impl Perturbation {
         }
         // The obstacle is placed from the unperturbed plan (the inserted turn below is
         // in place: it moves the heading, not the hand-over point).
+        if let Some(o) = self.off_normal_handover {
+            scenario.robot.start = o.start(scenario, off_sign, off_angle_u, off_aside_u);
+            if let Some(i) = scenario
+                .nav_plan
+                .iter()
+                .position(|s| matches!(s, NavStepSpec::Approach {}))
+            {
+                scenario.nav_plan.drain(..i);
+            }
+        }
         if let Some(o) = self.approach_obstacle {
             let (x0, y0, _) = plan_end(scenario);
             let r = scenario.manipulation.ready_pose;
@@ -280,9 +306,12 @@ impl Perturbation {
             // From just clear of the base front at the hand-over to the base front at
             // the ready pose (the box cannot be passed without leaving the path).
             let near = o.base_half_length_m + o.clear_of_front_m + hx;
-            let far = (d + o.base_half_length_m - hx).max(near);
+            let far = (d + o.base_half_length_m - hx - o.clear_of_ready_m).max(near);
             let s = near + along_u * (far - near);
-            let lateral = (2.0 * lateral_u - 1.0) * o.max_lateral_offset_m;
+            let signed = 2.0 * lateral_u - 1.0;
+            let lateral = signed.signum()
+                * (o.min_lateral_offset_m
+                    + signed.abs() * (o.max_lateral_offset_m - o.min_lateral_offset_m));
             scenario.faults.obstacles.push(ObstacleSpec {
                 shape: BoxSpec {
                     name: "approach obstacle".to_owned(),
@@ -293,16 +322,6 @@ impl Perturbation {
                 },
                 appear_s: 0.0,
             });
-        }
-        if let Some(o) = self.off_normal_handover {
-            scenario.robot.start = o.start(scenario, off_sign, off_angle_u, off_aside_u);
-            if let Some(i) = scenario
-                .nav_plan
-                .iter()
-                .position(|s| matches!(s, NavStepSpec::Approach {}))
-            {
-                scenario.nav_plan.drain(..i);
-            }
         }
         if let Some([lo, hi]) = self.handover_heading_error_rad {
             let turn = heading_sign * (lo + heading_u * (hi - lo));
