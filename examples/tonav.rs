@@ -32,6 +32,8 @@ mod plot;
 mod ppcot;
 #[path = "tonav/robot.rs"]
 mod robot;
+#[path = "tonav/teleop.rs"]
+mod teleop;
 use tonav::mission::sim::{SimRunOptions, run_scenario_with};
 use tonav::mission::{MissionConfig, MissionError, MissionReport, format_table};
 use tonav::sim::Scenario;
@@ -240,9 +242,13 @@ fn teleop_cli() -> Command {
     let arm = |name: &'static str| {
         Arg::new(name)
             .long(name)
-            .value_parser(["sim"])
+            .value_name("sim|IFACE")
             .default_value("sim")
-            .help("sim (a Piper over CAN is not wired into this command yet)")
+            .help(
+                "sim (the simulator, a scripted operator), or a SocketCAN interface with a \
+                 Piper on it (feature socketcan; both arms then, e.g. --master can0 \
+                 --follower can1)",
+            )
     };
     Command::new("teleop")
         .about("Master-follower teleoperation (scripted operator in the simulator): Fig. 2 statistics, LeRobot recording")
@@ -253,6 +259,13 @@ fn teleop_cli() -> Command {
         .arg(Arg::new("episodes").long("episodes").value_parser(clap::value_parser!(usize)).default_value("10"))
         .arg(Arg::new("position-only").long("position-only").action(ArgAction::SetTrue))
         .arg(
+            Arg::new("seconds")
+                .long("seconds")
+                .value_parser(positive_finite)
+                .default_value("60")
+                .help("With two CAN interfaces: how long the session runs at most, s (Ctrl-C ends it sooner)"),
+        )
+        .arg(
             Arg::new("randomize")
                 .long("randomize")
                 .action(ArgAction::SetTrue)
@@ -261,6 +274,25 @@ fn teleop_cli() -> Command {
 }
 
 fn teleop_cmd(m: &ArgMatches, interrupt: &Arc<AtomicBool>) -> Result<bool, MissionError> {
+    let arm = |name| m.get_one::<String>(name).map_or("sim", String::as_str);
+    match (arm("master"), arm("follower")) {
+        ("sim", "sim") => {}
+        ("sim", _) | (_, "sim") => {
+            return Err(MissionError::Refused(
+                "--master and --follower are both `sim` or both CAN interfaces".into(),
+            ));
+        }
+        (master, follower) => {
+            let seconds = m.get_one::<f64>("seconds").copied().unwrap_or(60.0);
+            return teleop::hardware(
+                master,
+                follower,
+                seconds,
+                m.get_flag("position-only"),
+                interrupt,
+            );
+        }
+    }
     let task = m.get_one::<String>("task").map_or("all", String::as_str);
     let cmd = tonav::teleop::sim::TeleopCommand {
         tasks: TASKS
@@ -780,6 +812,33 @@ mod tests {
             &AtomicBool::new(true),
         );
         assert!(!finished);
+    }
+
+    #[test]
+    fn teleop_between_real_arms_needs_two_can_interfaces_and_names_what_failed() {
+        use std::sync::Arc;
+        use std::sync::atomic::AtomicBool;
+        let never = Arc::new(AtomicBool::new(false));
+        let run = |args: &[&str]| {
+            let m = cli().try_get_matches_from(args).unwrap();
+            let Some(("teleop", t)) = m.subcommand() else {
+                panic!("{m:?}");
+            };
+            super::teleop_cmd(t, &never)
+        };
+        let half = run(&["tonav", "teleop", "--master", "can0"]).unwrap_err();
+        assert!(half.to_string().contains("both"), "{half}");
+        // No such interface here (or no SocketCAN in this build): refused, nothing sent.
+        let e = run(&[
+            "tonav",
+            "teleop",
+            "--master",
+            "tonav-none0",
+            "--follower",
+            "tonav-none1",
+        ])
+        .unwrap_err();
+        assert!(e.to_string().contains("nothing was sent"), "{e}");
     }
 
     #[test]

@@ -238,7 +238,7 @@ fn a_configuration_file_written_by_0_1_still_reads_and_means_the_same() {
             "max_reverse_speed_m_s = 0.1",
             "stall_window_s = 3.0",
             "stall_min_progress_m = 0.02",
-            "unseen_is_obstacle = true",
+            "unseen_is_obstacle = false",
             "seen_memory_s = 60.0",
             "seen_range_m = 2.5",
             "clear_at_start_m = 1.0",

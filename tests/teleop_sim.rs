@@ -9,7 +9,9 @@ use tonav::dataset::{Dataset, velocity_labels};
 use tonav::hw::{Arm, Tick};
 use tonav::sim::Scenario;
 use tonav::sim::{Sim, SimCamera};
-use tonav::teleop::sim::{OperatorConfig, run_sim_episode, run_sim_episode_with};
+use tonav::teleop::sim::{
+    OperatorConfig, run_sim_episode, run_sim_episode_over_can, run_sim_episode_with,
+};
 use tonav::teleop::{Recording, TeleopConfig, TeleopError, World, run_session};
 
 fn drawer() -> Scenario {
@@ -42,6 +44,30 @@ fn coupled_teleoperation_lags_less_than_position_only_at_2x() {
     assert!(c < p, "coupled lag {c} s, position-only {p} s");
     let rms = |s: &tonav::teleop::TeleopStats| s.rms_error_rad.iter().sum::<f64>();
     assert!(rms(&coupled.stats) < rms(&position.stats));
+}
+
+#[test]
+fn two_piper_drivers_over_virtual_buses_teleoperate_the_task_like_the_direct_arms() {
+    // The paper's AVTF setup: both arms through the Piper driver and the CAN protocol
+    // (the follower's only commands are the MIT frames the emulated controller decodes).
+    let scenario = drawer();
+    let operator = OperatorConfig::default();
+    let never = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let config = TeleopConfig::coupled();
+    let can = run_sim_episode_over_can(&scenario, 0, &config, &operator, &never).unwrap();
+    let direct = run_sim_episode_with(&scenario, 0, &config, &operator, None, &never).unwrap();
+    eprintln!("over CAN: {}", can.stats);
+    eprintln!("direct:   {}", direct.stats);
+    assert!(can.success && direct.success);
+    // The protocol's quantisation (0.001°, 0.001 rad/s) and one cycle of feedback delay
+    // cost little tracking.
+    let rms = |s: &tonav::teleop::TeleopStats| s.rms_error_rad.iter().sum::<f64>();
+    assert!(
+        rms(&can.stats) < 1.5 * rms(&direct.stats) + 0.01,
+        "{} vs {}",
+        rms(&can.stats),
+        rms(&direct.stats)
+    );
 }
 
 #[test]

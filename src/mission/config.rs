@@ -49,6 +49,17 @@ fn positive(field: &str, v: f64) -> Result<(), MissionError> {
     }
 }
 
+fn positive_at_most(field: &str, v: f64, max: f64, unit: &str) -> Result<(), MissionError> {
+    if v > 0.0 && v <= max {
+        Ok(())
+    } else {
+        Err(MissionError::config(
+            field,
+            format!("must be in (0, {max}] {unit}, got {}", short_number(v)),
+        ))
+    }
+}
+
 fn non_negative(field: &str, v: f64) -> Result<(), MissionError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
@@ -438,20 +449,23 @@ pub struct SafetySettings {
     /// Wanted speeds below this never count as blocked, m/s. Default 0.05.
     pub blocked_min_speed_m_s: f64,
     /// Keep the base out of floor no recent camera frame has seen (beside and behind the
-    /// camera, behind what it sees): the unseen cells next to the seen ones constrain the
-    /// filter like obstacles. Default true.
+    /// camera, behind what it sees): the unseen cells next to the seen ones, beside and
+    /// behind the body, constrain the filter like obstacles that never push. Default
+    /// false: the Go2-W's lateral motion (the face-normal alignment) mostly goes where a
+    /// forward camera has not looked, and is then held back (see the README).
     pub unseen_is_obstacle: bool,
-    /// With `unseen_is_obstacle`: floor seen this long ago counts as unseen again, s.
+    /// The floor the camera has seen (what detours are planned over and, with
+    /// `unseen_is_obstacle`, where the base may move) is forgotten after this long, s.
     /// Default 60 (a mission's sub-goals and approach; the floor beside the base at the
     /// end of a 1.75 m leg and a turn was seen ~12 s earlier); at most 600.
     pub seen_memory_s: f64,
-    /// With `unseen_is_obstacle`: floor seen farther than this from the base is
-    /// forgotten (coming back, the base must see it again), m. Default 2.5: a 60° camera
-    /// sees 1.1 m to the side of its path within it; at most 10.
+    /// Seen floor farther than this from the base is forgotten (coming back, the base
+    /// must see it again), m. Default 2.5: a 60° camera sees 1.1 m to the side of its
+    /// path within it; at most 10.
     pub seen_range_m: f64,
-    /// With `unseen_is_obstacle`: the floor within this distance of the camera at the
-    /// start counts as seen (a forward camera cannot see beside its own body; place the
-    /// robot with this much room around it), m. Default 1.0.
+    /// The floor within this distance of the camera at the start counts as seen (a
+    /// forward camera cannot see beside its own body; place the robot with this much
+    /// room around it), m. Default 1.0.
     pub clear_at_start_m: f64,
 }
 
@@ -474,7 +488,7 @@ impl Default for SafetySettings {
             blocked_time_s: 1.5,
             blocked_speed_fraction: 0.2,
             blocked_min_speed_m_s: 0.05,
-            unseen_is_obstacle: true,
+            unseen_is_obstacle: false,
             seen_memory_s: 60.0,
             seen_range_m: 2.5,
             clear_at_start_m: 1.0,
@@ -504,24 +518,8 @@ impl SafetySettings {
         }
         positive("safety.blocked_min_speed_m_s", self.blocked_min_speed_m_s)?;
         non_negative("safety.clear_at_start_m", self.clear_at_start_m)?;
-        if !(self.seen_range_m > 0.0 && self.seen_range_m <= 10.0) {
-            return Err(MissionError::config(
-                "safety.seen_range_m",
-                format!(
-                    "must be in (0, 10] m, got {}",
-                    short_number(self.seen_range_m)
-                ),
-            ));
-        }
-        if !(self.seen_memory_s > 0.0 && self.seen_memory_s <= 600.0) {
-            return Err(MissionError::config(
-                "safety.seen_memory_s",
-                format!(
-                    "must be in (0, 600] s, got {}",
-                    short_number(self.seen_memory_s)
-                ),
-            ));
-        }
+        positive_at_most("safety.seen_range_m", self.seen_range_m, 10.0, "m")?;
+        positive_at_most("safety.seen_memory_s", self.seen_memory_s, 600.0, "s")?;
         let c = SafetyFilterConfig {
             max_vx_m_s: self.max_vx_m_s,
             max_vy_m_s: self.max_vy_m_s,
@@ -842,12 +840,12 @@ impl MissionConfig {
                 format!("must be in [0, 600] s, got {}", p.obstacle_memory_s),
             ));
         }
-        if !(p.obstacle_memory_range_m > 0.0 && p.obstacle_memory_range_m <= 10.0) {
-            return Err(MissionError::config(
-                "perception.obstacle_memory_range_m",
-                format!("must be in (0, 10] m, got {}", p.obstacle_memory_range_m),
-            ));
-        }
+        positive_at_most(
+            "perception.obstacle_memory_range_m",
+            p.obstacle_memory_range_m,
+            10.0,
+            "m",
+        )?;
         self.filter.to_config()?;
         self.check_filter_history()?;
         self.subgoal
@@ -856,12 +854,7 @@ impl MissionConfig {
         self.approach.to_config(None)?;
         self.safety.to_config()?;
         let d = &self.detour;
-        if !(d.range_m > 0.0 && d.range_m <= 5.0) {
-            return Err(MissionError::config(
-                "detour.range_m",
-                format!("must be in (0, 5] m, got {}", short_number(d.range_m)),
-            ));
-        }
+        positive_at_most("detour.range_m", d.range_m, 5.0, "m")?;
         non_negative("detour.back_off_m", d.back_off_m)?;
         if d.back_off_m > self.subgoal.max_reverse_m {
             return Err(MissionError::config(

@@ -187,7 +187,7 @@ impl ObstacleMemory {
 mod tests {
     use tonav_core::nalgebra::Isometry3;
 
-    use super::super::perception::tests::{H, W, base_from_camera, intrinsics};
+    use super::super::perception::tests::{base_from_camera, with_uniform_view};
     use super::*;
 
     fn at(x: f64) -> Pose3 {
@@ -206,16 +206,9 @@ mod tests {
         depth: f32,
         cloud: &[Point3<f64>],
     ) -> Vec<Point3<f64>> {
-        let k = intrinsics();
-        let range = DepthRange::new(0.1, 8.0).unwrap();
-        let depth_m = vec![depth; (W * H) as usize];
-        let view = FrameView {
-            intrinsics: &k,
-            depth_m: &depth_m,
-            range: &range,
-            world_from_camera: at(x) * base_from_camera(),
-        };
-        memory.update(t(ms), &at(x), &view, cloud)
+        with_uniform_view(at(x) * base_from_camera(), depth, |view| {
+            memory.update(t(ms), &at(x), view, cloud)
+        })
     }
 
     /// A low point 0.6 m ahead, on the floor band (0.1 m high).

@@ -44,8 +44,10 @@ pub(crate) struct ObstacleSetup {
     pub(crate) influence_m: f64,
     /// The filter's margin, m.
     pub(crate) margin_m: f64,
-    /// With a sensed region, the floor no recent frame has seen is kept as obstacles too.
-    pub(crate) sensed: Option<SensedRegionConfig>,
+    /// The floor the camera has seen (for the detour planner).
+    pub(crate) sensed: SensedRegionConfig,
+    /// The floor no recent frame has seen is kept as obstacles too.
+    pub(crate) unseen_is_obstacle: bool,
 }
 
 /// What a camera frame was.
@@ -107,7 +109,8 @@ pub(crate) struct PerceptionFrontEnd {
     points_odom: Vec<Point3<f64>>,
     clearance_m: f64,
     memory: ObstacleMemory,
-    sensed: Option<SensedRegion>,
+    sensed: SensedRegion,
+    unseen_is_obstacle: bool,
     plane_fitter: Option<PlaneFitter<f64>>,
     plane_points: Vec<Point3<f64>>,
 }
@@ -131,6 +134,7 @@ impl PerceptionFrontEnd {
             influence_m,
             margin_m,
             sensed,
+            unseen_is_obstacle,
         } = safety;
         let range = DepthRange::new(settings.min_depth_m, settings.max_depth_m)
             .map_err(|e| MissionError::config("perception.min_depth_m", e.to_string()))?;
@@ -158,7 +162,8 @@ impl PerceptionFrontEnd {
                 settings.obstacle_memory_range_m,
             )
             .keeping_near(footprint, margin_m + KEEP_BEYOND_MARGIN_M),
-            sensed: sensed.map(|c| SensedRegion::new(&c, footprint)),
+            sensed: SensedRegion::new(&sensed, footprint),
+            unseen_is_obstacle,
             plane_points: Vec::with_capacity(if plane_fitter.is_some() {
                 MAX_PLANE_POINTS
             } else {
@@ -169,8 +174,8 @@ impl PerceptionFrontEnd {
     }
 
     /// The obstacles near the footprint (base frame): the newest frame's depth cloud, the
-    /// remembered points that left the view and, with a sensed region, the unseen floor
-    /// next to the seen.
+    /// remembered points that left the view and, with `unseen_is_obstacle`, the unseen
+    /// floor next to the seen.
     pub(crate) fn obstacles(&self) -> &[Obstacle] {
         &self.obstacles
     }
@@ -185,10 +190,9 @@ impl PerceptionFrontEnd {
         &self.points_odom
     }
 
-    /// Whether the floor at `xy` (odometry frame) has been seen; `None` without a
-    /// sensed region.
-    pub(crate) fn floor_seen(&self, xy: &Vector2<f64>) -> Option<bool> {
-        self.sensed.as_ref().map(|r| r.is_seen(xy))
+    /// Whether the floor at `xy` (odometry frame) has been seen.
+    pub(crate) fn floor_seen(&self, xy: &Vector2<f64>) -> bool {
+        self.sensed.is_seen(xy)
     }
 
     /// Smallest clearance from the footprint to the newest depth cloud and the remembered
@@ -256,10 +260,12 @@ impl PerceptionFrontEnd {
             self.settings.obstacle_max_points,
         )
         .unwrap_or_default();
-        if let Some(region) = self.sensed.as_mut() {
-            region.update(frame.stamp, world_from_base, &view);
-            self.obstacles
-                .extend(region.unseen_obstacles(world_from_base, self.influence_m));
+        self.sensed.update(frame.stamp, world_from_base, &view);
+        if self.unseen_is_obstacle {
+            self.obstacles.extend(
+                self.sensed
+                    .unseen_obstacles(world_from_base, self.influence_m),
+            );
         }
         self.depth_ring
             .push_back((frame.stamp, world_from_camera, depth));
@@ -475,6 +481,34 @@ pub(super) mod tests {
         CameraIntrinsics::new(30.0, 30.0, 16.0, 12.0, W, H).unwrap()
     }
 
+    /// Runs `f` on a view of the test camera at `world_from_camera` whose every pixel
+    /// reads `depth` (a wall facing the camera; NaN: no reading), valid from 0.1 to 8 m.
+    pub(in crate::mission) fn with_uniform_view<T>(
+        world_from_camera: Pose3,
+        depth: f32,
+        f: impl FnOnce(&FrameView<'_>) -> T,
+    ) -> T {
+        let k = intrinsics();
+        let range = DepthRange::new(0.1, 8.0).unwrap();
+        let depth_m = vec![depth; (W * H) as usize];
+        f(&FrameView {
+            intrinsics: &k,
+            depth_m: &depth_m,
+            range: &range,
+            world_from_camera,
+        })
+    }
+
+    fn test_sensed() -> SensedRegionConfig {
+        SensedRegionConfig {
+            memory_s: 60.0,
+            range_m: 2.5,
+            heights_m: (0.05, 1.0),
+            margin_m: 0.05,
+            clear_at_start_m: 1.0,
+        }
+    }
+
     /// A camera looking along the base's x axis (optical z = base x) from 0.4 m height.
     pub(in crate::mission) fn base_from_camera() -> Pose3 {
         let r = UnitQuaternion::from_basis_unchecked(&[-Vector3::y(), -Vector3::z(), Vector3::x()]);
@@ -499,7 +533,8 @@ pub(super) mod tests {
                 footprint,
                 influence_m: 1.0,
                 margin_m: 0.05,
-                sensed: None,
+                sensed: test_sensed(),
+                unseen_is_obstacle: false,
             },
             Some(PlaneFitConfig::default()),
         )
@@ -619,7 +654,8 @@ pub(super) mod tests {
                     .unwrap(),
                 influence_m: 1.0,
                 margin_m: 0.05,
-                sensed: None,
+                sensed: test_sensed(),
+                unseen_is_obstacle: false,
             },
             None,
         )

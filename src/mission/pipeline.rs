@@ -562,7 +562,7 @@ where
         let start_xy = Vector2::new(x, y) - Vector2::new(yaw.cos(), yaw.sin()) * d.back_off_m;
         let s = &self.config.safety;
         let front_end = &self.front_end;
-        let seen = |xy: &Vector2<f64>| front_end.floor_seen(xy).unwrap_or(true);
+        let seen = |xy: &Vector2<f64>| front_end.floor_seen(xy);
         let problem = DetourProblem {
             start_xy,
             goal,
@@ -881,7 +881,8 @@ where
                 footprint,
                 influence_m: s.influence_m,
                 margin_m: s.margin_m,
-                sensed: (s.enabled && s.unseen_is_obstacle).then_some(sensed),
+                sensed,
+                unseen_is_obstacle: s.enabled && s.unseen_is_obstacle,
             },
             aligned.then(PlaneFitConfig::default),
         )?;

@@ -253,10 +253,10 @@ impl SensedRegion {
 #[cfg(test)]
 mod tests {
     use tonav_control::{SafetyFilter, SafetyFilterConfig};
+    use tonav_core::BaseTwist;
     use tonav_core::nalgebra::{Isometry3, Vector3};
-    use tonav_core::{BaseTwist, DepthRange};
 
-    use super::super::perception::tests::{H, W, base_from_camera, intrinsics};
+    use super::super::perception::tests::{base_from_camera, with_uniform_view};
     use super::*;
 
     fn footprint() -> Footprint {
@@ -291,16 +291,9 @@ mod tests {
 
     /// One frame of uniform `depth` (a wall facing the camera; NaN: no reading) at `ms`.
     fn see(region: &mut SensedRegion, ms: u64, world_from_base: &Pose3, depth: f32) {
-        let k = intrinsics();
-        let range = DepthRange::new(0.1, 8.0).unwrap();
-        let depth_m = vec![depth; (W * H) as usize];
-        let view = FrameView {
-            intrinsics: &k,
-            depth_m: &depth_m,
-            range: &range,
-            world_from_camera: world_from_base * camera(),
-        };
-        region.update(Timestamp::from_millis(ms).unwrap(), world_from_base, &view);
+        with_uniform_view(world_from_base * camera(), depth, |view| {
+            region.update(Timestamp::from_millis(ms).unwrap(), world_from_base, view);
+        });
     }
 
     fn seen(region: &SensedRegion, x: f64, y: f64) -> bool {

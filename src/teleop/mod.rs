@@ -77,6 +77,10 @@ pub enum TeleopError {
     #[cfg(feature = "sim")]
     #[error("expert: {0}")]
     Expert(#[from] tonav_sim::expert::ExpertError),
+    /// An arm failed its start-up check (firmware not identified, incomplete feedback, a
+    /// fault, drivers not enabled): nothing was commanded.
+    #[error("arm check: {0}")]
+    Preflight(String),
     /// The session was interrupted (Ctrl-C); a recording's partial episode is discarded,
     /// the episodes finished before it stay in the dataset.
     #[error("interrupted")]
@@ -280,6 +284,21 @@ pub struct NoWorld;
 impl World for NoWorld {
     fn before_tick(&mut self, _tick: &Tick) -> Result<bool, TeleopError> {
         Ok(true)
+    }
+}
+
+/// A world for real arms that ends the session once `0` is set (Ctrl-C):
+/// [`TeleopError::Interrupted`].
+#[derive(Clone, Debug)]
+pub struct UntilInterrupted(pub Arc<core::sync::atomic::AtomicBool>);
+
+impl World for UntilInterrupted {
+    fn before_tick(&mut self, _tick: &Tick) -> Result<bool, TeleopError> {
+        if self.0.load(core::sync::atomic::Ordering::Relaxed) {
+            Err(TeleopError::Interrupted)
+        } else {
+            Ok(true)
+        }
     }
 }
 

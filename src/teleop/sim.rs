@@ -17,11 +17,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use tonav_core::{JointVector, TimeDelta, Timestamp};
 use tonav_dataset::{DatasetSpec, DatasetWriter};
-use tonav_hw::{Arm, Gripper, GripperCommand, Tick};
+use tonav_hw::piper::{PiperArm, PiperConfig, VirtualPiper, VirtualPiperConfig};
+use tonav_hw::{Arm, Error as _, Gripper, GripperCommand, Tick};
 use tonav_sim::expert::{EpisodeParams, ExpertPlanner, RandomizationRanges, randomize};
-use tonav_sim::{JointTrajectory, PlanarPose, Scenario, Sim, SimArm, SimCamera};
+use tonav_sim::{JointTrajectory, PlanarPose, Scenario, Sim, SimArm, SimCamera, SimPacer};
 
-use super::{Recording, TeleopConfig, TeleopError, TeleopStats, World, run_session};
+use crate::mission::robot::dry_run::SimClock;
+use crate::mission::robot::{PreflightOptions, check_arm};
+
+use super::{JOINTS, Recording, TeleopConfig, TeleopError, TeleopStats, World, run_session};
 
 fn sim_err(e: tonav_sim::SimError) -> TeleopError {
     TeleopError::Sim(e.to_string())
@@ -166,76 +170,164 @@ pub fn run_sim_episode_with(
     writer: Option<DatasetWriter>,
     interrupt: &Arc<AtomicBool>,
 ) -> Result<SimEpisode, TeleopError> {
-    if !(operator.speed.is_finite() && operator.speed > 0.0 && operator.settle_s >= 0.0) {
-        return Err(TeleopError::InvalidConfig {
-            what: "operator",
-            why: format!("speed {} / settle {} s", operator.speed, operator.settle_s),
-        });
-    }
-    let master = Sim::with_seed(scenario, seed).map_err(sim_err)?;
-    let follower = Sim::with_seed(scenario, seed.wrapping_add(1)).map_err(sim_err)?;
-    if operator.follower_at_ready_pose {
-        let pose = operator
-            .follower_base
-            .unwrap_or(scenario.manipulation.ready_pose);
-        follower.teleport_base(&pose).map_err(sim_err)?;
-    }
-    let trajectory = match &operator.expert {
-        Some(planner) => planner.trajectory(&follower)?,
-        None => JointTrajectory::from_manipulation(&scenario.manipulation)
-            .ok_or_else(|| TeleopError::Sim("the scenario has no demonstration".into()))?,
+    let worlds = EpisodeWorlds::new(scenario, seed, operator)?;
+    let (master, follower) = (worlds.master.arm(), worlds.follower.arm());
+    worlds.run(scenario, config, master, follower, writer, interrupt)
+}
+
+/// As [`run_sim_episode_with`], but each simulated arm sits behind an emulated Piper
+/// controller on a virtual CAN bus ([`VirtualPiper`]) and is driven by the Piper driver
+/// ([`PiperArm`]) through the protocol and its quantisation, as two real arms would be
+/// by `tonav teleop --master IFACE --follower IFACE`: both are checked first as
+/// [`check_arm`] checks a mission's arm (firmware identified, complete feedback, no
+/// fault, all six drivers enabled; the arms are enabled beforehand, as an operator
+/// would with the vendor's tool).
+///
+/// # Errors
+/// As [`run_sim_episode_with`]; [`TeleopError::Preflight`] for an arm that fails its
+/// check.
+pub fn run_sim_episode_over_can(
+    scenario: &Scenario,
+    seed: u64,
+    config: &TeleopConfig,
+    operator: &OperatorConfig,
+    interrupt: &Arc<AtomicBool>,
+) -> Result<SimEpisode, TeleopError> {
+    let worlds = EpisodeWorlds::new(scenario, seed, operator)?;
+    let piper = |sim: &Sim| -> Result<PiperArm<VirtualPiper<SimArm>, SimClock>, TeleopError> {
+        let mut arm = sim.arm();
+        arm.enable().map_err(sim_err)?;
+        let bus = VirtualPiper::new(arm, VirtualPiperConfig::default());
+        let mut driver = PiperArm::new(bus, SimClock(sim.clone()), PiperConfig::default())
+            .map_err(|e| TeleopError::Preflight(e.to_string()))?;
+        check_arm(
+            &mut driver,
+            &mut SimPacer::new(sim.clone()),
+            &PreflightOptions::default(),
+            interrupt,
+        )
+        .map_err(|e| TeleopError::Preflight(e.to_string()))?;
+        Ok(driver)
     };
-    let mut master_arm = master.arm();
-    let mut follower_arm = follower.arm();
-    master_arm.enable().map_err(sim_err)?;
-    follower_arm.enable().map_err(sim_err)?;
-    let end_s = trajectory.duration_s() / operator.speed + operator.settle_s;
-    let period = TimeDelta::from_nanos((1e9 / config.control_rate_hz).round() as i64);
-    // The world ends the session; the cycle cap (which counts cycles the wall-clock loop
-    // skipped on an overloaded machine) is only a safety net.
-    let max_cycles = 4 * (end_s * config.control_rate_hz).ceil() as u64 + 1000;
-    let world = SimTeleopWorld {
-        operator: master.arm(),
-        start: master.now().max(follower.now()),
-        master,
-        follower: follower.clone(),
-        trajectory,
-        operator_config: operator.clone(),
-        period,
-        end_s,
-        cycles: 0,
-        interrupt: Arc::clone(interrupt),
-    };
-    let recording = match writer {
-        Some(writer) => Some(Recording {
-            writer,
-            task: scenario.task.instruction.clone(),
-            camera: Some(follower.camera().map_err(sim_err)?),
-        }),
-        None => None,
-    };
-    let result = run_session::<_, _, _, SimCamera>(
-        config,
-        master_arm,
-        follower_arm,
-        world,
-        recording,
-        max_cycles,
-    )?;
-    if let Some(e) = result.error {
-        return Err(e);
+    let master = piper(&worlds.master)?;
+    let follower = piper(&worlds.follower)?;
+    worlds.run(scenario, config, master, follower, None, interrupt)
+}
+
+/// The master's and the follower's worlds of one episode and the operator's script.
+struct EpisodeWorlds {
+    master: Sim,
+    follower: Sim,
+    trajectory: JointTrajectory,
+    operator: OperatorConfig,
+}
+
+impl EpisodeWorlds {
+    /// Builds the master world (seed `seed`) and the follower's (`seed + 1`, its base
+    /// at the ready pose or `operator.follower_base`) and the operator's trajectory.
+    fn new(scenario: &Scenario, seed: u64, operator: &OperatorConfig) -> Result<Self, TeleopError> {
+        if !(operator.speed.is_finite() && operator.speed > 0.0 && operator.settle_s >= 0.0) {
+            return Err(TeleopError::InvalidConfig {
+                what: "operator",
+                why: format!("speed {} / settle {} s", operator.speed, operator.settle_s),
+            });
+        }
+        let master = Sim::with_seed(scenario, seed).map_err(sim_err)?;
+        let follower = Sim::with_seed(scenario, seed.wrapping_add(1)).map_err(sim_err)?;
+        if operator.follower_at_ready_pose {
+            let pose = operator
+                .follower_base
+                .unwrap_or(scenario.manipulation.ready_pose);
+            follower.teleport_base(&pose).map_err(sim_err)?;
+        }
+        let trajectory = match &operator.expert {
+            Some(planner) => planner.trajectory(&follower)?,
+            None => JointTrajectory::from_manipulation(&scenario.manipulation)
+                .ok_or_else(|| TeleopError::Sim("the scenario has no demonstration".into()))?,
+        };
+        Ok(Self {
+            master,
+            follower,
+            trajectory,
+            operator: operator.clone(),
+        })
     }
-    let success = follower.task_status().map_err(sim_err)?.is_success();
-    Ok(SimEpisode {
-        stats: TeleopStats::from_samples(
-            &result.samples,
-            config.control_rate_hz,
-            result.control_loop,
-        ),
-        success,
-        recorded: result.recording.map(|(r, n)| (r.writer, n)),
-        record_loop: result.record_loop,
-    })
+
+    /// Teleoperates the follower through `follower_arm` from `master_arm` while the
+    /// operator moves the master world's arm (and records, with a `writer`).
+    fn run<M, F>(
+        self,
+        scenario: &Scenario,
+        config: &TeleopConfig,
+        mut master_arm: M,
+        mut follower_arm: F,
+        writer: Option<DatasetWriter>,
+        interrupt: &Arc<AtomicBool>,
+    ) -> Result<SimEpisode, TeleopError>
+    where
+        M: Arm<JOINTS> + Gripper + Send + 'static,
+        F: Arm<JOINTS> + Gripper + Send + 'static,
+    {
+        let Self {
+            master,
+            follower,
+            trajectory,
+            operator,
+        } = self;
+        master_arm
+            .enable()
+            .map_err(|e| TeleopError::Master(e.kind()))?;
+        follower_arm
+            .enable()
+            .map_err(|e| TeleopError::Follower(e.kind()))?;
+        let end_s = trajectory.duration_s() / operator.speed + operator.settle_s;
+        let period = TimeDelta::from_nanos((1e9 / config.control_rate_hz).round() as i64);
+        // The world ends the session; the cycle cap (which counts cycles the wall-clock
+        // loop skipped on an overloaded machine) is only a safety net.
+        let max_cycles = 4 * (end_s * config.control_rate_hz).ceil() as u64 + 1000;
+        let world = SimTeleopWorld {
+            operator: master.arm(),
+            start: master.now().max(follower.now()),
+            master,
+            follower: follower.clone(),
+            trajectory,
+            operator_config: operator,
+            period,
+            end_s,
+            cycles: 0,
+            interrupt: Arc::clone(interrupt),
+        };
+        let recording = match writer {
+            Some(writer) => Some(Recording {
+                writer,
+                task: scenario.task.instruction.clone(),
+                camera: Some(follower.camera().map_err(sim_err)?),
+            }),
+            None => None,
+        };
+        let result = run_session::<_, _, _, SimCamera>(
+            config,
+            master_arm,
+            follower_arm,
+            world,
+            recording,
+            max_cycles,
+        )?;
+        if let Some(e) = result.error {
+            return Err(e);
+        }
+        let success = follower.task_status().map_err(sim_err)?.is_success();
+        Ok(SimEpisode {
+            stats: TeleopStats::from_samples(
+                &result.samples,
+                config.control_rate_hz,
+                result.control_loop,
+            ),
+            success,
+            recorded: result.recording.map(|(r, n)| (r.writer, n)),
+            record_loop: result.record_loop,
+        })
+    }
 }
 
 /// One randomised expert demonstration: draws episode `seed`'s variation of `nominal`

@@ -431,10 +431,25 @@ mod tests {
     #[test]
     fn the_obstacle_lies_between_the_hand_over_and_the_ready_pose() {
         // The drawer plan hands over at (0.5, 0.5) facing +x; ready at (1.8, 0.5).
-        for seed in 0..20 {
+        let beside = ApproachObstacle {
+            clear_of_front_m: 0.1,
+            clear_of_ready_m: 0.5,
+            min_lateral_offset_m: 0.15,
+            max_lateral_offset_m: 0.22,
+            ..ApproachObstacle::default()
+        };
+        for (seed, o) in (0..40).map(|k| {
+            (
+                k,
+                if k < 20 {
+                    ApproachObstacle::default()
+                } else {
+                    beside
+                },
+            )
+        }) {
             let mut s = drawer();
             s.seed = seed;
-            let o = ApproachObstacle::default();
             Perturbation {
                 approach_obstacle: Some(o),
                 ..Perturbation::default()
@@ -445,8 +460,13 @@ mod tests {
             let [x, y, z] = b.center_m;
             let near_face = x - o.half_extents_m[0];
             assert!(near_face >= 0.5 + 0.35 + o.clear_of_front_m - 1e-9, "{b:?}");
-            assert!(x + o.half_extents_m[0] <= 1.8 + 0.35 + 1e-9, "{b:?}");
-            assert!((y - 0.5).abs() <= o.max_lateral_offset_m + 1e-9, "{b:?}");
+            assert!(
+                x + o.half_extents_m[0] <= 1.8 + 0.35 - o.clear_of_ready_m + 1e-9,
+                "{b:?}"
+            );
+            let lateral = (y - 0.5).abs();
+            assert!(lateral <= o.max_lateral_offset_m + 1e-9, "{b:?}");
+            assert!(lateral >= o.min_lateral_offset_m - 1e-9, "{b:?}");
             assert!((z - o.half_extents_m[2]).abs() < 1e-12);
         }
     }
