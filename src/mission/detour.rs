@@ -6,7 +6,7 @@
 //! The grid is the [`sensed_region`](super::sensed_region)'s: floor cells of
 //! [`CELL_M`] in the odometry frame, within `range_m` of the start. A cell is free when
 //! its centre is more than `clearance_m` (the footprint's half width plus the safety
-//! margin) from every obstacle point and, with a sensed region, the camera has seen it.
+//! margin) from every obstacle point and the camera has seen it.
 //! The base is planned as a disc of that radius, and the path's corners and its end
 //! (where it turns in place) keep `turn_clearance_m`; the safety filter still guards
 //! the real footprint while the detour is driven. For the approach, a goal is a free cell
@@ -60,8 +60,8 @@ pub(crate) struct DetourProblem<'a> {
     pub(crate) turn_clearance_m: f64,
     /// Only cells within this of the start are considered, m.
     pub(crate) range_m: f64,
-    /// With a sensed region: whether the floor at a point has been seen.
-    pub(crate) seen: Option<SeenFloor<'a>>,
+    /// Whether the floor at a point has been seen.
+    pub(crate) seen: SeenFloor<'a>,
 }
 
 /// A planned detour.
@@ -118,9 +118,7 @@ impl Grid<'_> {
             return true;
         }
         let xy = centre_of(c);
-        self.in_range(c)
-            && self.problem.seen.is_none_or(|seen| seen(&xy))
-            && !self.blocked_by_obstacles(&xy)
+        self.in_range(c) && (self.problem.seen)(&xy) && !self.blocked_by_obstacles(&xy)
     }
 
     /// The straight line from `a` to `b` clear of the obstacles (sampled every quarter
@@ -283,7 +281,7 @@ mod tests {
             clearance_m: 0.27,
             turn_clearance_m: 0.49,
             range_m: 2.0,
-            seen: None,
+            seen: &|_| true,
         }
     }
 
@@ -364,12 +362,12 @@ mod tests {
         // Only the floor with y > -0.05 was seen: the detour goes left.
         let seen = |xy: &Vector2<f64>| xy.y > -0.05;
         let mut p = problem(&obstacles);
-        p.seen = Some(&seen);
+        p.seen = &seen;
         let d = plan_detour(&p).unwrap();
         assert!(d.waypoints.iter().all(|w| w.y > -0.05), "{d:?}");
         // Nothing seen beside the start: no detour.
         let seen = |xy: &Vector2<f64>| xy.y.abs() < 0.05;
-        p.seen = Some(&seen);
+        p.seen = &seen;
         assert_eq!(plan_detour(&p), None);
     }
 }

@@ -8,15 +8,17 @@
 //! ([`sim::SimPacer`], feature `sim`). Per control tick (220 Hz by default):
 //!
 //! 1. odometry → camera motion → [`tonav_filter::EgoMotionKf::predict`];
-//! 2. new camera frames → segmentation requests (every few frames) and the depth cloud
+//! 2. new camera frames → segmentation requests (every few frames), the depth cloud
 //!    (the safety filter's point obstacles, with the points that left the view kept by
-//!    an obstacle memory); late masks → median pixel and depth →
+//!    an obstacle memory) and the grid of the floor the camera has seen; late masks → median pixel and depth →
 //!    [`tonav_filter::PointObservation`] stamped with the *capture* time →
 //!    [`tonav_filter::EgoMotionKf::update`] (the configured delay mode);
 //! 3. the stage's controller: the [`tonav_control::SubgoalExecutor`] for the plan's
 //!    steps up to `Approach`, then the [`tonav_control::AamController`] on the filtered
 //!    target until `Ready`; its twist goes through the [`tonav_control::SafetyFilter`];
-//!    a base the filter holds back for too long is a safe stop;
+//!    a base the filter holds back for too long backs off and drives a detour planned
+//!    over the remembered obstacles and the seen floor ([`DetourSettings`]), or, where
+//!    none exists, safe-stops;
 //! 4. at `Ready`: the [`ChunkSource`]'s 30 Hz action-velocity chunks → the chunk
 //!    executor ([`tonav_policy::executor::ChunkExecutor`]) → `(q_ref, qd_ref)` → the
 //!    impedance law as MIT commands ([`tonav_control::ImpedanceController`]). The chunks

@@ -570,7 +570,7 @@ where
             clearance_m: s.footprint_half_extents_m[1] + s.margin_m,
             turn_clearance_m: front_end.footprint().turning_radius_m() + s.margin_m,
             range_m: d.range_m,
-            seen: Some(&seen),
+            seen: &seen,
         };
         let Some(plan) = plan_detour(&problem) else {
             self.say(&format!("no detour within {} m", d.range_m));
