@@ -9,7 +9,9 @@
 //! ```
 //!
 //! with `h_k = clearance_k - margin`, the clearance between the robot footprint and
-//! obstacle `k` computed with parry3d (boxes, convex hulls, points of a depth cloud).
+//! obstacle `k` computed with parry3d (boxes, convex hulls, points of a depth cloud;
+//! for space that is unknown rather than occupied, [`Obstacle::unknown_point`], `h_k`
+//! is clamped at 0: no motion towards it within the margin, no push away from it).
 //! With the unit normal `n` from the footprint towards the obstacle (base frame), a
 //! footprint corner `r` moves with `(vx - w r_y, vy + w r_x)`, so its clearance along
 //! `n` changes at `-n . v_r`, giving one linear row per corner,
