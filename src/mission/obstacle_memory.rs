@@ -217,6 +217,28 @@ mod tests {
     }
 
     #[test]
+    fn a_point_beside_a_standing_base_does_not_age_until_the_base_leaves() {
+        let footprint = tonav_control::Footprint::cuboid(
+            &Isometry3::translation(0.0, 0.0, 0.2),
+            tonav_core::nalgebra::Vector3::new(0.35, 0.2, 0.2),
+        )
+        .unwrap();
+        // 10 cm ahead of the footprint's front, below the camera's view.
+        let post = Point3::new(0.45, 0.0, 0.1);
+        let mut plain = ObstacleMemory::new(1.0, 1.5);
+        let mut kept = ObstacleMemory::new(1.0, 1.5).keeping_near(footprint, 0.15);
+        for m in [&mut plain, &mut kept] {
+            frame(m, 0, 0.0, f32::NAN, &[post]);
+        }
+        // 5 s standing in front of it: forgotten by age alone, kept beside the base.
+        assert!(frame(&mut plain, 5_000, 0.0, f32::NAN, &[]).is_empty());
+        assert_eq!(frame(&mut kept, 5_000, 0.0, f32::NAN, &[]).len(), 1);
+        // Backed away 0.5 m it ages again from when the base stood beside it.
+        assert_eq!(frame(&mut kept, 5_500, -0.5, f32::NAN, &[]).len(), 1);
+        assert!(frame(&mut kept, 6_100, -0.5, f32::NAN, &[]).is_empty());
+    }
+
+    #[test]
     fn a_point_that_leaves_the_view_is_remembered_where_it_was() {
         let mut m = ObstacleMemory::new(10.0, 1.5);
         // Seen at 0.6 m ahead (its depth 0.6 m at its pixel): the cloud, nothing more.

@@ -551,6 +551,24 @@ pub(super) mod tests {
     }
 
     #[test]
+    fn what_is_seen_only_above_the_footprint_is_a_column_to_it() {
+        let mut fe = front_end(1);
+        let color = vec![0u8; (W * H * 3) as usize];
+        // A wall 1.0 m ahead seen only in the top rows (0.67-0.8 m up, above the
+        // footprint's 0.4 m top): its clearance is the horizontal one.
+        let depth: Vec<f32> = (0..W * H)
+            .map(|i| if i / W < 6 { 1.0 } else { f32::NAN })
+            .collect();
+        fe.on_frame(&frame(0, &depth, &color), &Pose3::identity());
+        let expected = 1.0 - 0.35 - PerceptionSettings::default().obstacle_radius_m;
+        assert!(
+            (fe.clearance_m() - expected).abs() < 1e-6,
+            "{}",
+            fe.clearance_m()
+        );
+    }
+
+    #[test]
     fn a_wall_ahead_is_an_obstacle_at_its_distance() {
         let mut fe = front_end(1);
         let color = vec![0u8; (W * H * 3) as usize];
