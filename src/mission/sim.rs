@@ -162,10 +162,39 @@ pub fn run_scenario(
     run_scenario_with(scenario, config, options, None, progress, interrupt)
 }
 
+/// The mission task of `scenario` (its seed set): its scripted plan unless
+/// `options.plan` gives one, its query, stand-off and gains; started with the
+/// manipulation when `options.manipulate_from` is set.
+#[must_use]
+pub fn scenario_task(scenario: &Scenario, options: &SimRunOptions) -> MissionTask {
+    let (plan, planner) = options
+        .plan
+        .clone()
+        .unwrap_or_else(|| (scenario.nav_plan(), PlannerKind::Scripted));
+    MissionTask {
+        name: task_name(scenario.task.kind).to_owned(),
+        instruction: scenario.task.instruction.clone(),
+        query: scenario.task.query.clone(),
+        plan,
+        planner,
+        stand_off_m: Some(scenario.manipulation.stand_off_m),
+        gains: Some((scenario.manipulation.kp, scenario.manipulation.kd)),
+        seed: Some(scenario.seed),
+        start: if options.manipulate_from.is_some() {
+            MissionStart::Manipulate
+        } else {
+            MissionStart::Navigate
+        },
+    }
+}
+
 /// The scenario's demonstrator as a chunk source, slowed down to
 /// [`DEMO_VELOCITY_FRACTION`] of the joint velocity limits (said on `progress` when it
 /// is).
-pub(crate) fn demonstrator(
+///
+/// # Errors
+/// [`MissionError::Config`] if the scenario's waypoints are not a trajectory.
+pub fn demonstrator(
     scenario: &Scenario,
     progress: &mut dyn FnMut(Stage, &str),
 ) -> Result<impl ChunkSource + use<>, MissionError> {
@@ -243,25 +272,7 @@ pub fn run_scenario_with(
             &mut demo
         }
     };
-    let (plan, planner) = options
-        .plan
-        .clone()
-        .unwrap_or_else(|| (scenario.nav_plan(), PlannerKind::Scripted));
-    let task = MissionTask {
-        name: task_name(scenario.task.kind).to_owned(),
-        instruction: scenario.task.instruction.clone(),
-        query: scenario.task.query.clone(),
-        plan,
-        planner,
-        stand_off_m: Some(scenario.manipulation.stand_off_m),
-        gains: Some((scenario.manipulation.kp, scenario.manipulation.kd)),
-        seed: Some(scenario.seed),
-        start: if options.manipulate_from.is_some() {
-            MissionStart::Manipulate
-        } else {
-            MissionStart::Navigate
-        },
-    };
+    let task = scenario_task(&scenario, options);
     let report = run_mission(
         config,
         &mut robot,

@@ -35,6 +35,35 @@ pub(crate) struct CameraModel {
     rays: Vec<Vector3<f64>>,
 }
 
+impl CameraConfig {
+    /// The camera's intrinsics: the focal lengths, and the principal point (the image
+    /// centre unless `principal_px` is set).
+    ///
+    /// # Errors
+    /// [`SimError::Invalid`] for focal lengths or a size the intrinsics refuse.
+    pub fn intrinsics(&self) -> Result<CameraIntrinsics, SimError> {
+        let (w, h) = (self.width, self.height);
+        let [cx, cy] = self
+            .principal_px
+            .unwrap_or([(f64::from(w) - 1.0) / 2.0, (f64::from(h) - 1.0) / 2.0]);
+        CameraIntrinsics::new(self.focal_px[0], self.focal_px[1], cx, cy, w, h)
+            .map_err(|e| SimError::invalid("robot.camera", e.to_string()))
+    }
+
+    /// The camera's mount, `p_base = base_from_camera * p_camera`: the optical frame
+    /// (x right, y down, z forward) at `position_m` in the base frame (x forward, y
+    /// left, z up), tilted down by `pitch_down_rad` about the base's y axis.
+    #[must_use]
+    pub fn base_from_camera(&self) -> Pose3 {
+        let optical = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+        let optical =
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(optical));
+        let tilt = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), self.pitch_down_rad);
+        let [px, py, pz] = self.position_m;
+        Pose3::from_parts(Translation3::new(px, py, pz), tilt * optical)
+    }
+}
+
 /// The buffers of one rendered frame.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct FrameBuffers {
@@ -46,19 +75,9 @@ pub(crate) struct FrameBuffers {
 impl CameraModel {
     pub(crate) fn new(cfg: &CameraConfig) -> Result<Self, SimError> {
         let (w, h) = (cfg.width, cfg.height);
-        let [cx, cy] = cfg
-            .principal_px
-            .unwrap_or([(f64::from(w) - 1.0) / 2.0, (f64::from(h) - 1.0) / 2.0]);
-        let intrinsics = CameraIntrinsics::new(cfg.focal_px[0], cfg.focal_px[1], cx, cy, w, h)
-            .map_err(|e| SimError::invalid("robot.camera", e.to_string()))?;
-        // Optical frame (x right, y down, z forward) in the base frame (x forward,
-        // y left, z up), then tilted down about the base's y axis.
-        let optical = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
-        let optical =
-            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(optical));
-        let tilt = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), cfg.pitch_down_rad);
-        let [px, py, pz] = cfg.position_m;
-        let base_from_camera = Pose3::from_parts(Translation3::new(px, py, pz), tilt * optical);
+        let intrinsics = cfg.intrinsics()?;
+        let (cx, cy) = (intrinsics.cx(), intrinsics.cy());
+        let base_from_camera = cfg.base_from_camera();
         let mut rays = Vec::with_capacity(w as usize * h as usize);
         for v in 0..h {
             for u in 0..w {

@@ -81,7 +81,9 @@ pub use pacer::SimPacer;
 pub use scenario::{
     FaultConfig, LatencyDistribution, ManipulationConfig, PlanarPose, Scenario, TaskKind, Waypoint,
 };
-pub use segmenter::{SegmenterStats, SimSegmenter, query_names};
+pub use segmenter::{
+    ModelAnswer, SegmenterModel, SegmenterStats, SimSegmenter, instance_named, query_names,
+};
 pub use trajectory::{JointTrajectory, TrajectorySample};
 pub(crate) use world::World;
 pub use world::{GroundTruth, Sim};

@@ -41,22 +41,170 @@ struct Pending {
     mask: Option<Vec<u8>>,
 }
 
+/// The simulated segmenter's error model, apart from the world it looks at: given the
+/// instance ids of a rendered frame and the instance a query names, it decides whether
+/// the request is lost, draws its latency, and makes the (sometimes wrong or noisy)
+/// mask, from the scenario's `[segmenter]` and `[faults]` sections and its own random
+/// stream. [`SimSegmenter`] runs it in process; a segmenter in another process (the
+/// dora node `tonav-dora-sim-segmenter`) runs it on the ids the simulator publishes, and
+/// answers exactly as the in-process one would.
+#[derive(Clone)]
+pub struct SegmenterModel {
+    cfg: SegmenterConfig,
+    faults: FaultConfig,
+    rng: SimRng,
+    stats: SegmenterStats,
+}
+
+impl core::fmt::Debug for SegmenterModel {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("SegmenterModel")
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+/// What [`SegmenterModel::answer`] decided for one request.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ModelAnswer {
+    /// The request is lost: no answer ever comes.
+    Lost,
+    /// An answer, ready `latency_s` seconds after the submission, with the mask (one
+    /// byte per pixel, 1 = target) or `None` (not found).
+    Answer {
+        /// From submission to readiness, s.
+        latency_s: f64,
+        /// The mask, row-major, as the frame.
+        mask: Option<Vec<u8>>,
+    },
+}
+
+impl SegmenterModel {
+    /// The model of `scenario`'s segmenter, on its seed's segmenter stream.
+    #[must_use]
+    pub fn new(scenario: &super::Scenario) -> Self {
+        Self {
+            cfg: scenario.segmenter.clone(),
+            faults: scenario.faults.clone(),
+            rng: SimRng::stream(scenario.seed, streams::SEGMENTER),
+            stats: SegmenterStats::default(),
+        }
+    }
+
+    /// Counts of what happened to the requests so far.
+    #[must_use]
+    pub fn stats(&self) -> SegmenterStats {
+        self.stats
+    }
+
+    /// The answer to a request submitted `t_s` seconds into the run, for a frame whose
+    /// instance ids are `ids` (`width` × `height`, row-major, 0 = nothing), looking for
+    /// `instance` (`None`: the query names nothing).
+    pub fn answer(
+        &mut self,
+        t_s: f64,
+        ids: &[u16],
+        width: usize,
+        height: usize,
+        instance: Option<u16>,
+    ) -> ModelAnswer {
+        self.stats.submitted += 1;
+        // Fixed draw order, whatever the outcomes, so runs replay exactly.
+        let lost = self.rng.chance(self.cfg.drop_probability);
+        let outlier = self.rng.chance(self.cfg.outlier_probability);
+        let outlier_pick = self.rng.uniform();
+        let noisy = self.rng.chance(self.cfg.mask_noise_probability);
+        let grow = self.rng.chance(0.5);
+        let amount = 1 + self.rng.below(self.cfg.mask_noise_max_px.max(1) as usize);
+        let mut latency_s = draw_latency(&self.cfg.latency, &mut self.rng);
+        if self
+            .faults
+            .observation_drops
+            .iter()
+            .any(|win| win.contains(t_s))
+        {
+            self.stats.dropped_by_fault += 1;
+            return ModelAnswer::Lost;
+        }
+        if lost {
+            self.stats.dropped += 1;
+            return ModelAnswer::Lost;
+        }
+        for spike in &self.faults.latency_spikes {
+            if (spike.start_s..spike.start_s + spike.duration_s).contains(&t_s) {
+                latency_s += spike.extra_s;
+            }
+        }
+        let mut instance = instance;
+        if outlier && let Some(target) = instance {
+            let mut others: Vec<u16> = ids
+                .iter()
+                .copied()
+                .filter(|&i| i != 0 && i != target)
+                .collect();
+            others.sort_unstable();
+            others.dedup();
+            if !others.is_empty() {
+                let k = ((outlier_pick * others.len() as f64) as usize).min(others.len() - 1);
+                instance = Some(others[k]);
+                self.stats.outliers += 1;
+            }
+        }
+        let mask = instance.and_then(|inst| {
+            let mut m: Vec<u8> = ids.iter().map(|&i| u8::from(i == inst)).collect();
+            if noisy && self.cfg.mask_noise_max_px > 0 {
+                let mut scratch = Vec::with_capacity(m.len());
+                for _ in 0..amount {
+                    morph(&mut m, &mut scratch, width, height, grow);
+                }
+                self.stats.noisy += 1;
+            }
+            m.contains(&1).then_some(m)
+        });
+        if mask.is_none() {
+            self.stats.not_found += 1;
+        }
+        ModelAnswer::Answer {
+            latency_s: latency_s.max(0.0),
+            mask,
+        }
+    }
+
+    /// The confidence the segmenter gives its masks.
+    #[must_use]
+    pub fn score(&self) -> f64 {
+        self.cfg.score
+    }
+
+    /// Requests in flight beyond this many are discarded, oldest first.
+    #[must_use]
+    pub fn max_pending(&self) -> usize {
+        self.cfg.max_pending
+    }
+
+    fn superseded(&mut self) {
+        self.stats.superseded += 1;
+    }
+
+    fn answered(&mut self) {
+        self.stats.answered += 1;
+    }
+}
+
 /// A [`Segmenter`] over the simulator's ground-truth instance ids: given a frame the
 /// simulated camera rendered and a text query naming an object, it answers with that
-/// object's mask after a random latency, stamped with the frame's capture time.
+/// object's mask after a random latency, stamped with the frame's capture time (the
+/// [`SegmenterModel`] decides).
 ///
 /// A query names an object if it contains one of the object's labels (case-insensitive;
 /// the task object's labels come from the scenario's `task.labels`). Request ids
 /// increase from 1. Answers come out in order of readiness.
 pub struct SimSegmenter {
     sim: Sim,
-    cfg: SegmenterConfig,
-    faults: FaultConfig,
-    rng: SimRng,
+    model: SegmenterModel,
     next_id: u64,
     pending: VecDeque<Pending>,
     out: Vec<u8>,
-    stats: SegmenterStats,
     last_latency: Option<TimeDelta>,
 }
 
@@ -64,7 +212,7 @@ impl core::fmt::Debug for SimSegmenter {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("SimSegmenter")
             .field("pending", &self.pending.len())
-            .field("stats", &self.stats)
+            .field("stats", &self.model.stats)
             .finish_non_exhaustive()
     }
 }
@@ -117,13 +265,10 @@ impl SimSegmenter {
     pub(crate) fn new(sim: Sim, world: &World) -> Self {
         Self {
             sim,
-            cfg: world.scenario.segmenter.clone(),
-            faults: world.scenario.faults.clone(),
-            rng: SimRng::stream(world.scenario.seed, streams::SEGMENTER),
+            model: SegmenterModel::new(&world.scenario),
             next_id: 1,
             pending: VecDeque::new(),
             out: Vec::new(),
-            stats: SegmenterStats::default(),
             last_latency: None,
         }
     }
@@ -131,7 +276,7 @@ impl SimSegmenter {
     /// Counts of what happened to the requests so far.
     #[must_use]
     pub fn stats(&self) -> SegmenterStats {
-        self.stats
+        self.model.stats
     }
 
     /// The latency drawn for the last answer [`Segmenter::poll`] returned (from its
@@ -146,18 +291,21 @@ impl SimSegmenter {
     pub fn pending(&self) -> usize {
         self.pending.len()
     }
+}
 
-    fn find_instance(world: &World, query: &str) -> Option<u16> {
-        let target = world.target_instance;
-        let matches = |i: usize| query_names(query, &world.instances[i].labels);
-        let t = usize::from(target.checked_sub(1)?);
-        if t < world.instances.len() && matches(t) {
-            return Some(target);
-        }
-        (0..world.instances.len())
-            .find(|&i| matches(i))
-            .and_then(|i| u16::try_from(i + 1).ok())
+/// The instance a text query names: the task's target (`target`, an id from 1; 0 =
+/// the world has none, and then nothing is named) if the query names it, else the
+/// first instance it names, else `None`.
+#[must_use]
+pub fn instance_named(query: &str, instances: &[super::Instance], target: u16) -> Option<u16> {
+    let matches = |i: usize| query_names(query, &instances[i].labels);
+    let t = usize::from(target.checked_sub(1)?);
+    if t < instances.len() && matches(t) {
+        return Some(target);
     }
+    (0..instances.len())
+        .find(|&i| matches(i))
+        .and_then(|i| u16::try_from(i + 1).ok())
 }
 
 /// Whether a text query names an object with these labels: it contains one of them,
@@ -184,7 +332,6 @@ impl Segmenter for SimSegmenter {
     fn submit(&mut self, frame: &RgbdFrame<'_>, query: &str) -> Result<SegmentRequestId, SimError> {
         let id = SegmentRequestId(self.next_id);
         self.next_id += 1;
-        self.stats.submitted += 1;
         let sim = self.sim.clone();
         let world = sim.lock()?;
         let now = world.time;
@@ -195,77 +342,27 @@ impl Segmenter for SimSegmenter {
             .rev()
             .find(|g| g.stamp == frame.stamp)
             .ok_or(SimError::UnknownFrame { stamp: frame.stamp })?;
-        let (w, h) = (gt.width as usize, gt.height as usize);
-        // Fixed draw order, whatever the outcomes, so runs replay exactly.
-        let lost = self.rng.chance(self.cfg.drop_probability);
-        let outlier = self.rng.chance(self.cfg.outlier_probability);
-        let outlier_pick = self.rng.uniform();
-        let noisy = self.rng.chance(self.cfg.mask_noise_probability);
-        let grow = self.rng.chance(0.5);
-        let amount = 1 + self.rng.below(self.cfg.mask_noise_max_px.max(1) as usize);
-        let mut latency_s = draw_latency(&self.cfg.latency, &mut self.rng);
-        if self
-            .faults
-            .observation_drops
-            .iter()
-            .any(|win| win.contains(t_s))
-        {
-            self.stats.dropped_by_fault += 1;
-            return Ok(id);
-        }
-        if lost {
-            self.stats.dropped += 1;
-            return Ok(id);
-        }
-        for spike in &self.faults.latency_spikes {
-            if (spike.start_s..spike.start_s + spike.duration_s).contains(&t_s) {
-                latency_s += spike.extra_s;
-            }
-        }
-        let mut instance = Self::find_instance(&world, query);
-        if outlier && let Some(target) = instance {
-            let mut others: Vec<u16> = gt
-                .ids
-                .iter()
-                .copied()
-                .filter(|&i| i != 0 && i != target)
-                .collect();
-            others.sort_unstable();
-            others.dedup();
-            if !others.is_empty() {
-                let k = ((outlier_pick * others.len() as f64) as usize).min(others.len() - 1);
-                instance = Some(others[k]);
-                self.stats.outliers += 1;
-            }
-        }
-        let mask = instance.and_then(|inst| {
-            let mut m: Vec<u8> = gt.ids.iter().map(|&i| u8::from(i == inst)).collect();
-            if noisy && self.cfg.mask_noise_max_px > 0 {
-                let mut scratch = Vec::with_capacity(m.len());
-                for _ in 0..amount {
-                    morph(&mut m, &mut scratch, w, h, grow);
-                }
-                self.stats.noisy += 1;
-            }
-            m.contains(&1).then_some(m)
-        });
-        if mask.is_none() {
-            self.stats.not_found += 1;
-        }
-        let (gt_w, gt_h) = (gt.width, gt.height);
+        let instance = instance_named(query, &world.instances, world.target_instance);
+        let (w, h) = (gt.width, gt.height);
+        let answer = self
+            .model
+            .answer(t_s, &gt.ids, w as usize, h as usize, instance);
         drop(world);
-        let latency = TimeDelta::from_nanos((latency_s.max(0.0) * 1e9).round() as i64);
+        let ModelAnswer::Answer { latency_s, mask } = answer else {
+            return Ok(id);
+        };
+        let latency = TimeDelta::from_nanos((latency_s * 1e9).round() as i64);
         self.pending.push_back(Pending {
             id,
             captured_at: frame.stamp,
             submitted_at: now,
             ready_at: now.saturating_add(latency),
-            size: (gt_w, gt_h),
+            size: (w, h),
             mask,
         });
-        if self.pending.len() > self.cfg.max_pending {
+        if self.pending.len() > self.model.max_pending() {
             self.pending.pop_front();
-            self.stats.superseded += 1;
+            self.model.superseded();
         }
         Ok(id)
     }
@@ -282,7 +379,7 @@ impl Segmenter for SimSegmenter {
         let Some(p) = best.and_then(|i| self.pending.remove(i)) else {
             return Ok(None);
         };
-        self.stats.answered += 1;
+        self.model.answered();
         self.last_latency = p.ready_at.checked_since(p.submitted_at);
         let has_mask = p.mask.is_some();
         if let Some(m) = p.mask {
@@ -302,7 +399,7 @@ impl Segmenter for SimSegmenter {
             request: p.id,
             captured_at: p.captured_at,
             mask,
-            score: has_mask.then_some(self.cfg.score),
+            score: has_mask.then_some(self.model.score()),
         }))
     }
 }

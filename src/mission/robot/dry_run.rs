@@ -44,9 +44,9 @@ use tonav_hw::{Arm, Clock, MobileBase, Odometry};
 use tonav_sim::{Scenario, Sim, SimArm, SimError};
 
 use super::super::devices::Robot;
-use super::super::pipeline::{MissionStart, MissionTask, run_mission};
-use super::super::report::{MissionReport, PlannerKind, Stage};
-use super::super::sim::{SimMonitor, SimPacer, demonstrator, task_name};
+use super::super::pipeline::run_mission;
+use super::super::report::{MissionReport, Stage};
+use super::super::sim::{SimMonitor, SimPacer, SimRunOptions, demonstrator, scenario_task};
 use super::super::{MissionConfig, MissionError};
 #[cfg(feature = "go2")]
 use super::check_base;
@@ -252,17 +252,7 @@ impl Parts<'_> {
         );
         let mut monitor = SimMonitor::new(sim.clone(), false).map_err(sim_err)?;
         let mut source = demonstrator(&scenario, self.progress)?;
-        let task = MissionTask {
-            name: task_name(scenario.task.kind).to_owned(),
-            instruction: scenario.task.instruction.clone(),
-            query: scenario.task.query.clone(),
-            plan: scenario.nav_plan(),
-            planner: PlannerKind::Scripted,
-            stand_off_m: Some(scenario.manipulation.stand_off_m),
-            gains: Some((scenario.manipulation.kp, scenario.manipulation.kd)),
-            seed: Some(scenario.seed),
-            start: MissionStart::Navigate,
-        };
+        let task = scenario_task(&scenario, &SimRunOptions::default());
         let report = run_mission(
             self.config,
             &mut robot,
