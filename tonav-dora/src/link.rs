@@ -730,9 +730,15 @@ impl Arm<PIPER_ARM_JOINTS> for LinkArm {
         self.command(&JointCommand::Disable)
     }
 
-    /// As the last `joint_state` said (`enabled` metadata).
+    /// As the `joint_state` says (`enabled` metadata). In lockstep the simulator is
+    /// asked for a fresh state first (a step to the time it is at), so that it has
+    /// taken the commands sent since.
     fn is_enabled(&mut self) -> Result<bool, LinkError> {
-        let l = self.0.borrow();
+        let mut l = self.0.borrow_mut();
+        if let Clocking::Lockstep = l.clocking {
+            let now = l.sim_now;
+            l.step_to(now)?;
+        }
         l.joint_state
             .map(|_| l.joints_enabled)
             .ok_or(LinkError::NoData("joint state"))
