@@ -566,7 +566,7 @@ pub fn decode_masks(data: &DoraArray, params: &MetadataParameters) -> Result<Mas
     let pixels = size.0 as usize * size.1 as usize;
     let array = data.as_array();
     let n = array.len();
-    if n % pixels != 0 {
+    if !n.is_multiple_of(pixels) {
         return Err(Refused::new(
             Refusal::WrongSize,
             format!("masks: {n} values is not a multiple of H·W = {pixels}"),
@@ -669,16 +669,16 @@ pub fn encode_odometry(odometry: &Odometry) -> (Vec<f64>, MetadataParameters) {
 
 fn pose_from(v: &[f64]) -> Result<Pose3, Refused> {
     let q = Quaternion::new(v[6], v[3], v[4], v[5]);
-    if (q.norm() - 1.0).abs() > 1e-3 {
-        return Err(Refused::new(
-            Refusal::NotFinite,
-            format!("quaternion norm {} is not 1", q.norm()),
-        ));
-    }
-    Ok(Pose3::from_parts(
-        Translation3::new(v[0], v[1], v[2]),
-        UnitQuaternion::new_normalize(q),
-    ))
+    let norm = q.norm();
+    let unit = UnitQuaternion::try_new(q, 1e-9)
+        .filter(|_| (norm - 1.0).abs() <= 1e-3)
+        .ok_or_else(|| {
+            Refused::new(
+                Refusal::NotFinite,
+                format!("quaternion norm {norm} is not 1"),
+            )
+        })?;
+    Ok(Pose3::from_parts(Translation3::new(v[0], v[1], v[2]), unit))
 }
 
 /// Decodes odometry.
@@ -956,6 +956,7 @@ pub fn decode_advance(
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 mod tests {
     use super::*;
     use proptest::prelude::*;

@@ -167,7 +167,7 @@ impl core::fmt::Debug for MissionLink {
 pub const MAX_OUTSTANDING: usize = 64;
 
 /// How long the lockstep pacer waits for the answer to a step before asking again.
-pub const ADVANCE_RETRY: Duration = Duration::from_millis(500);
+pub const ADVANCE_RETRY: Duration = Duration::from_millis(200);
 
 /// How long the lockstep pacer waits for the simulator before giving up.
 pub const SIMULATOR_TIMEOUT: Duration = Duration::from_secs(20);
@@ -413,10 +413,8 @@ impl MissionLink {
                 self.segmenter_answering = true;
                 self.stats.upstream_restarts.push(id.to_string());
             }
-            Event::InputRecovered { id } => {
-                if id.as_str() == ids::MASKS {
-                    self.segmenter_answering = true;
-                }
+            Event::InputRecovered { id } if id.as_str() == ids::MASKS => {
+                self.segmenter_answering = true;
             }
             Event::Stop(_) => self.interrupt.store(true, Ordering::SeqCst),
             _ => {}

@@ -5,6 +5,8 @@
 //! These need the dora CLI 1.1.0: `TONAV_DORA` names it (`bash dataflows/test.sh`
 //! installs it and runs them); without it they fail and say so.
 
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
