@@ -40,7 +40,7 @@ impl CameraConfig {
     /// centre unless `principal_px` is set).
     ///
     /// # Errors
-    /// [`SimError::Invalid`] for focal lengths or a size the intrinsics refuse.
+    /// [`SimError::InvalidScenario`] for focal lengths or a size the intrinsics refuse.
     pub fn intrinsics(&self) -> Result<CameraIntrinsics, SimError> {
         let (w, h) = (self.width, self.height);
         let [cx, cy] = self
