@@ -62,6 +62,7 @@ mod keys {
     pub(super) const MODE: &str = "mode";
     pub(super) const ENABLED: &str = "enabled";
     pub(super) const STEP: &str = "tonav_step";
+    pub(super) const COMMANDS: &str = "tonav_commands";
     pub(super) const TASK_SUCCESS: &str = "task_success";
     pub(super) const WORLD_FROM_BASE: &str = "world_from_base";
     pub(super) const COLLISIONS: &str = "base_collisions";
@@ -928,31 +929,47 @@ pub fn decode_sim_state(
     })
 }
 
-/// Encodes an `advance`: step to `deadline`; `step` numbers the request (the answer
-/// echoes it, and a repeated request is answered again without stepping).
-#[must_use]
-pub fn encode_advance(deadline: Timestamp, step: u64) -> (u64, MetadataParameters) {
-    let mut p = MetadataParameters::new();
-    p.insert(
-        keys::STEP.into(),
-        Parameter::Integer(i64::try_from(step).unwrap_or(i64::MAX)),
-    );
-    (deadline.as_nanos(), p)
+/// A request to the simulator to step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Advance {
+    /// Step the world to this time (it stops within one physics step of it).
+    pub deadline: Timestamp,
+    /// The request's number: the answer (`sim_state`) echoes it, and a repeated
+    /// request is answered again without stepping.
+    pub step: u64,
+    /// How many commands (`twist`, `joint_command`) the mission had sent before it:
+    /// dora orders messages within one input, not across inputs, so the simulator
+    /// waits for them before it steps.
+    pub commands: u64,
 }
 
-/// Decodes an `advance`: the time to step to and the step's number.
+/// Encodes an `advance`: the deadline as the payload (`UInt64`, ns), `tonav_step` and
+/// `tonav_commands` as metadata.
+#[must_use]
+pub fn encode_advance(advance: &Advance) -> (u64, MetadataParameters) {
+    let int = |v: u64| Parameter::Integer(i64::try_from(v).unwrap_or(i64::MAX));
+    let mut p = MetadataParameters::new();
+    p.insert(keys::STEP.into(), int(advance.step));
+    p.insert(keys::COMMANDS.into(), int(advance.commands));
+    (advance.deadline.as_nanos(), p)
+}
+
+/// Decodes an `advance` (a missing step or command count reads as 0).
 ///
 /// # Errors
 /// [`Refusal::WrongType`] / [`Refusal::WrongSize`].
-pub fn decode_advance(
-    data: &DoraArray,
-    params: &MetadataParameters,
-) -> Result<(Timestamp, u64), Refused> {
+pub fn decode_advance(data: &DoraArray, params: &MetadataParameters) -> Result<Advance, Refused> {
     let deadline = one_u64(data, "advance (UInt64 × 1)").map(Timestamp::from_nanos)?;
-    let step = integer(params, keys::STEP)
-        .and_then(|v| u64::try_from(v).ok())
-        .unwrap_or(0);
-    Ok((deadline, step))
+    let count = |key| {
+        integer(params, key)
+            .and_then(|v| u64::try_from(v).ok())
+            .unwrap_or(0)
+    };
+    Ok(Advance {
+        deadline,
+        step: count(keys::STEP),
+        commands: count(keys::COMMANDS),
+    })
 }
 
 #[cfg(test)]
@@ -1178,6 +1195,13 @@ mod tests {
             let image = decode_image(&rgb_out.into_arrow(), &p).expect("image");
             prop_assert_eq!(image.intrinsics, Some(frame.intrinsics));
             prop_assert_eq!(image.rgb, rgb);
+        }
+
+        #[test]
+        fn advances_round_trip(deadline in 0..u64::MAX / 2, step in 0..u64::MAX / 2, commands in 0..u64::MAX / 2) {
+            let a = Advance { deadline: Timestamp::from_nanos(deadline), step, commands };
+            let (data, p) = encode_advance(&a);
+            prop_assert_eq!(decode_advance(&data.into_arrow(), &p).expect("advance"), a);
         }
 
         #[test]

@@ -144,6 +144,8 @@ pub struct MissionLink {
     /// The last step asked for (`advance`'s `tonav_step`) and the last one answered
     /// (`sim_state` echoes it).
     steps: (u64, u64),
+    /// Commands (`twist`, `joint_command`) sent so far: each `advance` says how many.
+    commands_sent: u64,
     answers: VecDeque<(MaskAnswer, Timestamp)>,
     outstanding: BTreeMap<u64, Outstanding>,
     next_request: u64,
@@ -212,6 +214,7 @@ impl MissionLink {
             joints_enabled: false,
             sim_state: None,
             steps: (0, 0),
+            commands_sent: 0,
             answers: VecDeque::new(),
             outstanding: BTreeMap::new(),
             next_request: 1,
@@ -262,6 +265,18 @@ impl MissionLink {
                 output,
                 message: e.to_string(),
             })
+    }
+
+    /// Sends a command to the simulator's devices, counted for the next `advance`.
+    fn send_command(
+        &mut self,
+        output: &'static str,
+        params: MetadataParameters,
+        data: impl IntoArrow,
+    ) -> Result<(), LinkError> {
+        self.send(output, params, data)?;
+        self.commands_sent += 1;
+        Ok(())
     }
 
     fn refuse(&mut self, input: &str, refused: &Refused) {
@@ -446,7 +461,11 @@ impl MissionLink {
     fn step_to(&mut self, deadline: Timestamp) -> Result<(), LinkError> {
         self.steps.0 += 1;
         let step = self.steps.0;
-        let (data, p) = contract::encode_advance(deadline, step);
+        let (data, p) = contract::encode_advance(&contract::Advance {
+            deadline,
+            step,
+            commands: self.commands_sent,
+        });
         self.send(ids::ADVANCE, p.clone(), data)?;
         let mut asked = Instant::now();
         let started = Instant::now();
@@ -693,7 +712,7 @@ impl LinkArm {
     fn command(&mut self, command: &JointCommand) -> Result<(), LinkError> {
         let mut l = self.0.borrow_mut();
         let (data, params) = contract::encode_joint_command(l.now(), command);
-        l.send(ids::JOINT_COMMAND, params, data)
+        l.send_command(ids::JOINT_COMMAND, params, data)
     }
 }
 
@@ -755,7 +774,7 @@ impl MobileBase for LinkBase {
     fn send_twist(&mut self, twist: &BaseTwist) -> Result<(), LinkError> {
         let mut l = self.0.borrow_mut();
         let (data, params) = contract::encode_twist(l.now(), twist);
-        l.send(ids::TWIST, params, data)
+        l.send_command(ids::TWIST, params, data)
     }
 
     fn read_odometry(&mut self) -> Result<Odometry, LinkError> {

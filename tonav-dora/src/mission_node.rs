@@ -14,16 +14,14 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use dora_node_api::DoraNode;
-use tonav::mission::sim::{SimRunOptions, demonstrator, scenario_task};
-use tonav::mission::{MissionConfig, MissionReport, Robot, run_mission};
-use tonav_sim::Scenario;
-
-use crate::NodeError;
 use crate::link::{
     Clocking, LinkArm, LinkBase, LinkCamera, LinkMonitor, LinkPacer, LinkSegmenter, LinkStats,
     MissionLink,
 };
+use crate::{NodeError, ScenarioChoice};
+use dora_node_api::DoraNode;
+use tonav::mission::sim::{SimRunOptions, demonstrator, scenario_task};
+use tonav::mission::{MissionConfig, MissionReport, Robot, run_mission};
 
 /// Which devices the mission drives.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -46,11 +44,9 @@ pub enum MissionDevices {
 pub struct MissionNodeOptions {
     /// The devices.
     pub devices: MissionDevices,
-    /// The scenario file with the task (and, simulated, the world the simulator node
-    /// runs; both nodes must be given the same file and seed).
-    pub scenario: PathBuf,
-    /// A seed instead of the scenario's.
-    pub seed: Option<u64>,
+    /// The scenario with the task (and, simulated, the world the simulator node runs;
+    /// every node must be given the same file and seed).
+    pub scenario: ScenarioChoice,
     /// A mission configuration file (`None`: the defaults).
     pub config: Option<PathBuf>,
     /// Where to write the report (JSON, as `tonav sim --report`).
@@ -86,11 +82,7 @@ fn write_json(path: &PathBuf, value: &impl serde::Serialize) -> Result<(), NodeE
 /// # Errors
 /// A scenario or configuration that does not load, the mission's errors, dora's.
 pub fn run(options: &MissionNodeOptions) -> Result<MissionNodeRun, NodeError> {
-    let mut scenario = Scenario::from_file(&options.scenario)
-        .map_err(|e| NodeError::Setup(format!("{}: {e}", options.scenario.display())))?;
-    if let Some(seed) = options.seed {
-        scenario.seed = seed;
-    }
+    let scenario = options.scenario.load()?;
     let config = match &options.config {
         Some(p) => MissionConfig::from_path(p).map_err(NodeError::Mission)?,
         None => MissionConfig::default(),

@@ -9,13 +9,12 @@
 use std::collections::VecDeque;
 use std::path::PathBuf;
 
+use dora_node_api::DoraNode;
 use dora_node_api::dora_core::config::DataId;
-use dora_node_api::futures::StreamExt;
-use dora_node_api::{DoraNode, Event};
-use tonav_sim::{ModelAnswer, Scenario, SegmenterModel, Sim, instance_named};
+use tonav_sim::{ModelAnswer, SegmenterModel, Sim, instance_named};
 
-use crate::NodeError;
 use crate::contract::{self, InstanceFrame, MaskAnswer, ids};
+use crate::{NodeError, ScenarioChoice, next_input};
 
 /// How many frames of instance ids the node keeps, newest last.
 pub const KEPT_FRAMES: usize = 16;
@@ -23,10 +22,9 @@ pub const KEPT_FRAMES: usize = 16;
 /// What the segmenter node is told on its command line.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SegmenterNodeOptions {
-    /// The scenario file (its `[segmenter]` and `[faults]` and the object labels).
-    pub scenario: PathBuf,
-    /// A seed instead of the scenario's.
-    pub seed: Option<u64>,
+    /// The scenario (its `[segmenter]` and `[faults]` and the object labels) and its
+    /// seed.
+    pub scenario: ScenarioChoice,
     /// A fault for tests: abort the process (as a crash or a kill would end it) on
     /// receiving this many requests.
     pub abort_after_requests: Option<u64>,
@@ -40,27 +38,17 @@ pub struct SegmenterNodeOptions {
 /// # Errors
 /// A scenario that does not load, dora's errors.
 pub fn run(options: &SegmenterNodeOptions) -> Result<(), NodeError> {
-    let mut scenario = Scenario::from_file(&options.scenario)
-        .map_err(|e| NodeError::Setup(format!("{}: {e}", options.scenario.display())))?;
-    if let Some(seed) = options.seed {
-        scenario.seed = seed;
-    }
-    let sim_err = |e: tonav_sim::SimError| NodeError::Setup(format!("simulator: {e}"));
+    let scenario = options.scenario.load()?;
     // The world only for its objects' labels; it never steps here.
-    let sim = Sim::new(&scenario).map_err(sim_err)?;
-    let instances = sim.instances().map_err(sim_err)?;
-    let target = sim.target_instance().map_err(sim_err)?;
+    let sim = Sim::new(&scenario)?;
+    let instances = sim.instances()?;
+    let target = sim.target_instance()?;
     let mut model = SegmenterModel::new(&scenario);
     let (mut node, mut events) =
         DoraNode::init_from_env().map_err(|e| NodeError::Dora(format!("init: {e}")))?;
     let mut frames: VecDeque<InstanceFrame> = VecDeque::with_capacity(KEPT_FRAMES);
     let mut requests = 0_u64;
-    while let Some(event) = dora_node_api::futures::executor::block_on(events.next()) {
-        let (id, metadata, data) = match event {
-            Event::Input { id, metadata, data } => (id, metadata, data),
-            Event::Stop(_) => break,
-            _ => continue,
-        };
+    while let Some((id, metadata, data)) = next_input(&mut events) {
         let p = &metadata.parameters;
         match id.as_str() {
             ids::INSTANCES => match contract::decode_instances(&data, p) {

@@ -6,26 +6,22 @@
 //! truth), in that order, after each step. A frame is sent when the camera rendered a
 //! new one (its rate is the scenario's).
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use dora_node_api::dora_core::config::DataId;
-use dora_node_api::futures::StreamExt;
-use dora_node_api::{DoraNode, Event, IntoArrow, MetadataParameters};
+use dora_node_api::{DoraNode, IntoArrow, MetadataParameters};
 use tonav_core::Timestamp;
 use tonav_hw::{Arm, MobileBase, Pacer, RgbdCamera};
-use tonav_sim::{Scenario, Sim, SimPacer};
+use tonav_sim::{Sim, SimPacer};
 
-use crate::NodeError;
-use crate::contract::{self, JointCommand, SimState, ids};
+use crate::contract::{self, Advance, JointCommand, SimState, ids};
+use crate::{NodeError, ScenarioChoice, next_input};
 
 /// What the simulator node is told on its command line.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimNodeOptions {
-    /// The scenario file.
-    pub scenario: PathBuf,
-    /// A seed instead of the scenario's.
-    pub seed: Option<u64>,
+    /// The scenario and its seed.
+    pub scenario: ScenarioChoice,
     /// Keep simulated time at most this many times as fast as the wall clock (`None`:
     /// as fast as asked).
     pub real_time_factor: Option<f64>,
@@ -34,108 +30,159 @@ pub struct SimNodeOptions {
     pub camera_stall_s: Option<(f64, f64)>,
 }
 
-fn send(
-    node: &mut DoraNode,
-    output: &str,
-    params: MetadataParameters,
-    data: impl IntoArrow,
-) -> Result<(), NodeError> {
-    node.send_output(DataId::from(output.to_owned()), params, data)
-        .map_err(|e| NodeError::Dora(format!("sending {output}: {e}")))
+/// How long a step waits for the commands sent before it (they come on other inputs,
+/// which dora does not order against `advance`) before it is taken without them.
+pub const COMMAND_WAIT: Duration = Duration::from_secs(1);
+
+/// The simulator and its devices, and what the node has sent.
+struct SimNode {
+    sim: Sim,
+    arm: tonav_sim::SimArm,
+    base: tonav_sim::SimBase,
+    camera: tonav_sim::SimCamera,
+    pacer: SimPacer,
+    node: DoraNode,
+    started: Instant,
+    last_frame: Option<Timestamp>,
+    /// Commands (`twist`, `joint_command`) received so far.
+    commands: u64,
+}
+
+impl SimNode {
+    fn send(
+        &mut self,
+        output: &str,
+        params: MetadataParameters,
+        data: impl IntoArrow,
+    ) -> Result<(), NodeError> {
+        self.node
+            .send_output(DataId::from(output.to_owned()), params, data)
+            .map_err(|e| NodeError::Dora(format!("sending {output}: {e}")))
+    }
+
+    /// Applies one command (or says why it could not).
+    fn command(
+        &mut self,
+        input: &str,
+        p: &MetadataParameters,
+        data: &dora_node_api::DoraArray,
+    ) -> Result<(), NodeError> {
+        self.commands += 1;
+        if input == ids::TWIST {
+            match contract::decode_twist(data, p) {
+                Ok(t) => self.base.send_twist(&t)?,
+                Err(r) => eprintln!("tonav-dora-sim: twist {r}"),
+            }
+            return Ok(());
+        }
+        match contract::decode_joint_command(data, p) {
+            Ok(JointCommand::Mit(c)) => self.arm.send_mit(&c)?,
+            Ok(JointCommand::Position(q)) => self.arm.send_position(&q)?,
+            Ok(JointCommand::Enable) => self.arm.enable()?,
+            Ok(JointCommand::Disable) => self.arm.disable()?,
+            Err(r) => eprintln!("tonav-dora-sim: joint_command {r}"),
+        }
+        Ok(())
+    }
+
+    /// Steps to the advance's deadline and sends what the mission reads.
+    fn step(&mut self, advance: &Advance, options: &SimNodeOptions) -> Result<(), NodeError> {
+        if advance.deadline > self.sim.now() {
+            self.pacer.wait_until(advance.deadline)?;
+        }
+        if let Some(f) = options.real_time_factor {
+            let ahead = self.sim.now().as_secs_f64() / f - self.started.elapsed().as_secs_f64();
+            if ahead > 0.0 {
+                std::thread::sleep(Duration::from_secs_f64(ahead));
+            }
+        }
+        let t_s = self.sim.now().as_secs_f64();
+        let stalled = options
+            .camera_stall_s
+            .is_some_and(|(start, len)| t_s >= start && t_s < start + len);
+        let frame = self.camera.capture()?;
+        if self.last_frame != Some(frame.stamp) && !stalled {
+            let stamp = frame.stamp;
+            let (w, h) = frame.intrinsics.size();
+            let (rgb, pi) = contract::encode_image(&frame);
+            let (mm, pd) = contract::encode_depth(&frame);
+            let (ids_px, pn) = contract::encode_instances(stamp, w, h, self.camera.instance_ids());
+            self.last_frame = Some(stamp);
+            self.send(ids::IMAGE, pi, rgb)?;
+            self.send(ids::DEPTH, pd, mm)?;
+            self.send(ids::INSTANCES, pn, ids_px)?;
+        }
+        let odo = self.base.read_odometry()?;
+        let (v, po) = contract::encode_odometry(&odo);
+        self.send(ids::ODOMETRY, po, v)?;
+        let state = self.arm.read_state()?;
+        let enabled = self.arm.is_enabled()?;
+        let (v, pj) = contract::encode_joint_state(&state, enabled);
+        self.send(ids::JOINT_STATE, pj, v)?;
+        let gt = self.sim.ground_truth()?;
+        let status = self.sim.task_status()?;
+        let (now, ps) = contract::encode_sim_state(&SimState {
+            now: self.sim.now(),
+            task_success: status.is_success(),
+            world_from_base: gt.world_from_base,
+            base_collisions: gt.base_collisions,
+            step: advance.step,
+        });
+        self.send(ids::SIM_STATE, ps, now)
+    }
 }
 
 /// Runs the node until its inputs close or it is stopped.
 ///
+/// A step is taken once the commands the mission sent before asking for it have
+/// arrived (`advance` counts them), or after [`COMMAND_WAIT`].
+///
 /// # Errors
 /// A scenario that does not load, the simulator's errors, dora's.
 pub fn run(options: &SimNodeOptions) -> Result<(), NodeError> {
-    let mut scenario = Scenario::from_file(&options.scenario)
-        .map_err(|e| NodeError::Setup(format!("{}: {e}", options.scenario.display())))?;
-    if let Some(seed) = options.seed {
-        scenario.seed = seed;
-    }
-    let sim_err = |e: tonav_sim::SimError| NodeError::Setup(format!("simulator: {e}"));
-    let sim = Sim::new(&scenario).map_err(sim_err)?;
-    let mut arm = sim.arm();
-    let mut base = sim.base();
-    let mut camera = sim.camera().map_err(sim_err)?;
-    let mut pacer = SimPacer::new(sim.clone());
-    let (mut node, mut events) =
+    let sim = Sim::new(&options.scenario.load()?)?;
+    let (node, mut events) =
         DoraNode::init_from_env().map_err(|e| NodeError::Dora(format!("init: {e}")))?;
-    let started = Instant::now();
-    let mut last_frame: Option<Timestamp> = None;
-    while let Some(event) = dora_node_api::futures::executor::block_on(events.next()) {
-        let (id, metadata, data) = match event {
-            Event::Input { id, metadata, data } => (id, metadata, data),
-            Event::Stop(_) => break,
-            _ => continue,
-        };
+    let mut s = SimNode {
+        arm: sim.arm(),
+        base: sim.base(),
+        camera: sim.camera()?,
+        pacer: SimPacer::new(sim.clone()),
+        sim,
+        node,
+        started: Instant::now(),
+        last_frame: None,
+        commands: 0,
+    };
+    let mut pending: Option<(Advance, Instant)> = None;
+    while let Some((id, metadata, data)) = next_input(&mut events) {
         let p = &metadata.parameters;
         match id.as_str() {
-            ids::TWIST => match contract::decode_twist(&data, p) {
-                Ok(t) => base.send_twist(&t).map_err(sim_err)?,
-                Err(r) => eprintln!("tonav-dora-sim: twist {r}"),
+            ids::TWIST | ids::JOINT_COMMAND => s.command(id.as_str(), p, &data)?,
+            ids::ADVANCE => match contract::decode_advance(&data, p) {
+                // A repeated step keeps the time the first asking began.
+                Ok(a) => {
+                    let since = pending
+                        .filter(|(q, _)| q.step == a.step)
+                        .map_or_else(Instant::now, |(_, t)| t);
+                    pending = Some((a, since));
+                }
+                Err(r) => eprintln!("tonav-dora-sim: advance {r}"),
             },
-            ids::JOINT_COMMAND => match contract::decode_joint_command(&data, p) {
-                Ok(JointCommand::Mit(c)) => arm.send_mit(&c).map_err(sim_err)?,
-                Ok(JointCommand::Position(q)) => arm.send_position(&q).map_err(sim_err)?,
-                Ok(JointCommand::Enable) => arm.enable().map_err(sim_err)?,
-                Ok(JointCommand::Disable) => arm.disable().map_err(sim_err)?,
-                Err(r) => eprintln!("tonav-dora-sim: joint_command {r}"),
-            },
-            ids::ADVANCE => {
-                let (deadline, step) = match contract::decode_advance(&data, p) {
-                    Ok(t) => t,
-                    Err(r) => {
-                        eprintln!("tonav-dora-sim: advance {r}");
-                        continue;
-                    }
-                };
-                if deadline > sim.now() {
-                    pacer.wait_until(deadline).map_err(sim_err)?;
-                }
-                if let Some(f) = options.real_time_factor {
-                    let ahead = sim.now().as_secs_f64() / f - started.elapsed().as_secs_f64();
-                    if ahead > 0.0 {
-                        std::thread::sleep(Duration::from_secs_f64(ahead));
-                    }
-                }
-                let t_s = sim.now().as_secs_f64();
-                let stalled = options
-                    .camera_stall_s
-                    .is_some_and(|(start, len)| t_s >= start && t_s < start + len);
-                let frame = camera.capture().map_err(sim_err)?;
-                if last_frame != Some(frame.stamp) && !stalled {
-                    last_frame = Some(frame.stamp);
-                    let (w, h) = frame.intrinsics.size();
-                    let stamp = frame.stamp;
-                    let (rgb, pi) = contract::encode_image(&frame);
-                    let (mm, pd) = contract::encode_depth(&frame);
-                    send(&mut node, ids::IMAGE, pi, rgb)?;
-                    send(&mut node, ids::DEPTH, pd, mm)?;
-                    let (ids_px, pn) =
-                        contract::encode_instances(stamp, w, h, camera.instance_ids());
-                    send(&mut node, ids::INSTANCES, pn, ids_px)?;
-                }
-                let odo = base.read_odometry().map_err(sim_err)?;
-                let (v, po) = contract::encode_odometry(&odo);
-                send(&mut node, ids::ODOMETRY, po, v)?;
-                let state = arm.read_state().map_err(sim_err)?;
-                let enabled = arm.is_enabled().map_err(sim_err)?;
-                let (v, pj) = contract::encode_joint_state(&state, enabled);
-                send(&mut node, ids::JOINT_STATE, pj, v)?;
-                let gt = sim.ground_truth().map_err(sim_err)?;
-                let status = sim.task_status().map_err(sim_err)?;
-                let (now, ps) = contract::encode_sim_state(&SimState {
-                    now: sim.now(),
-                    task_success: status.is_success(),
-                    world_from_base: gt.world_from_base,
-                    base_collisions: gt.base_collisions,
-                    step,
-                });
-                send(&mut node, ids::SIM_STATE, ps, now)?;
-            }
             other => eprintln!("tonav-dora-sim: unknown input {other}"),
+        }
+        if let Some((a, since)) = pending {
+            let complete = s.commands >= a.commands;
+            if complete || since.elapsed() >= COMMAND_WAIT {
+                if !complete {
+                    eprintln!(
+                        "tonav-dora-sim: step {} taken with {} of its {} commands",
+                        a.step, s.commands, a.commands
+                    );
+                }
+                s.step(&a, options)?;
+                pending = None;
+            }
         }
     }
     Ok(())

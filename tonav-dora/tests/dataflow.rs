@@ -41,21 +41,43 @@ struct Faults {
     mission_args: String,
 }
 
+/// What a run wrote (the JSON files asked for, in order) and said.
 struct Run {
-    report: serde_json::Value,
-    stats: serde_json::Value,
+    json: Vec<serde_json::Value>,
     log: String,
 }
 
-fn run_dataflow(name: &str, scenario: &str, faults: &Faults) -> Run {
+impl Run {
+    /// A single mission's report (the first file).
+    fn report(&self) -> &serde_json::Value {
+        &self.json[0]
+    }
+
+    /// A single mission's link statistics (the second file).
+    fn stats(&self) -> &serde_json::Value {
+        &self.json[1]
+    }
+}
+
+fn fresh_dir(name: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("dataflow-{name}"));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("temp dir");
-    let bin = |b: &str| match b {
+    dir
+}
+
+fn bin(node: &str) -> &'static str {
+    match node {
         "mission" => env!("CARGO_BIN_EXE_tonav-dora-mission"),
         "sim" => env!("CARGO_BIN_EXE_tonav-dora-sim"),
         _ => env!("CARGO_BIN_EXE_tonav-dora-sim-segmenter"),
-    };
+    }
+}
+
+/// The drawer's (or another scenario's) three nodes, with faults, from a generated
+/// dataflow.
+fn run_dataflow(name: &str, scenario: &str, faults: &Faults) -> Run {
+    let dir = fresh_dir(name);
     let scenario = scenario_path(scenario);
     let scenario = scenario.display();
     let (frames_from, tamper_node) = match &faults.tamper {
@@ -122,11 +144,16 @@ fn run_dataflow(name: &str, scenario: &str, faults: &Faults) -> Run {
         mission_args = faults.mission_args,
         dir = dir.display(),
     );
+    dora_run(&dir, &yml, &["report.json", "stats.json"])
+}
+
+/// Runs `yml` with `dora run` in `dir` and reads the JSON files the run wrote there.
+fn dora_run(dir: &Path, yml: &str, outputs: &[&str]) -> Run {
     let file = dir.join("dataflow.yml");
     std::fs::write(&file, yml).expect("write the dataflow");
     let out = Command::new(dora())
         .args(["run", "dataflow.yml", "--stop-after", "900s"])
-        .current_dir(&dir)
+        .current_dir(dir)
         .output()
         .expect("run dora");
     let log = format!(
@@ -134,14 +161,15 @@ fn run_dataflow(name: &str, scenario: &str, faults: &Faults) -> Run {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    let read = |f: &str| -> serde_json::Value {
-        let text = std::fs::read_to_string(dir.join(f))
-            .unwrap_or_else(|e| panic!("{f}: {e}; dora run said:\n{log}"));
-        serde_json::from_str(&text).expect("json")
-    };
-    let report = read("report.json");
-    let stats = read("stats.json");
-    Run { report, stats, log }
+    let json = outputs
+        .iter()
+        .map(|f| {
+            let text = std::fs::read_to_string(dir.join(f))
+                .unwrap_or_else(|e| panic!("{f}: {e}; dora run said:\n{log}"));
+            serde_json::from_str(&text).expect("json")
+        })
+        .collect();
+    Run { json, log }
 }
 
 fn in_process(scenario: &str) -> tonav::mission::MissionReport {
@@ -166,16 +194,9 @@ fn f64_at(v: &serde_json::Value, path: &[&str]) -> f64 {
         .unwrap_or_else(|| panic!("{path:?} is not a number in {v}"))
 }
 
-fn check_task(name: &str, file: &str) {
-    let run = run_dataflow(name, file, &Faults::default());
-    let r = &run.report;
-    assert_eq!(r["success"], true, "{name}: {r}\n{}", run.log);
-    assert_eq!(
-        run.stats["refused"],
-        serde_json::json!({}),
-        "{name}: {}",
-        run.stats
-    );
+fn check_task(name: &str, file: &str, r: &serde_json::Value, stats: &serde_json::Value, log: &str) {
+    assert_eq!(r["success"], true, "{name}: {r}\n{log}");
+    assert_eq!(stats["refused"], serde_json::json!({}), "{name}: {stats}");
     // The same navigation as in process, within noise (depth in millimetres, as the
     // camera sends it, is the one difference).
     let reference = in_process(file);
@@ -208,29 +229,82 @@ fn check_task(name: &str, file: &str) {
     assert_eq!(r["base_collisions"], 0, "{name}");
 }
 
+/// `dataflows/sim.yml` itself, its release binaries and output folder swapped for the
+/// test's: the three tasks side by side.
 #[test]
-fn the_drawer_is_closed_through_the_dataflow() {
-    check_task("drawer", "drawer.toml");
+fn the_three_tasks_succeed_through_dataflows_sim_yml() {
+    let dir = fresh_dir("sim-yml");
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .canonicalize()
+        .expect("the repository");
+    let yml = std::fs::read_to_string(repo.join("dataflows/sim.yml")).expect("sim.yml");
+    let mut yml = yml
+        .replace("../tonav-sim/", &format!("{}/tonav-sim/", repo.display()))
+        .replace("../out/dataflow/", &format!("{}/", dir.display()));
+    for node in ["mission", "sim-segmenter", "sim"] {
+        yml = yml.replace(
+            &format!("../target/release/tonav-dora-{node}\n"),
+            &format!("{}\n", bin(node)),
+        );
+    }
+    assert!(
+        !yml.contains("../"),
+        "a path of sim.yml was not swapped:\n{yml}"
+    );
+    let tasks = [
+        ("drawer", "drawer.toml"),
+        ("lamp", "lamp.toml"),
+        ("toilet-lid", "toilet_lid.toml"),
+    ];
+    let outputs: Vec<String> = tasks
+        .iter()
+        .flat_map(|(name, _)| [format!("{name}-report.json"), format!("{name}-stats.json")])
+        .collect();
+    let outputs: Vec<&str> = outputs.iter().map(String::as_str).collect();
+    let run = dora_run(&dir, &yml, &outputs);
+    for (i, (name, file)) in tasks.iter().enumerate() {
+        check_task(name, file, &run.json[2 * i], &run.json[2 * i + 1], &run.log);
+    }
 }
 
+/// `robot.yml` and the two-machine dataflow pass the dora CLI's own check.
 #[test]
-fn the_lamp_is_switched_through_the_dataflow() {
-    check_task("lamp", "lamp.toml");
+fn the_robot_dataflows_validate() {
+    let dataflows = Path::new(env!("CARGO_MANIFEST_DIR")).join("../dataflows");
+    for file in ["robot.yml", "robot-two-machines.yml"] {
+        let out = Command::new(dora())
+            .args(["validate", file])
+            .current_dir(&dataflows)
+            .output()
+            .expect("run dora validate");
+        assert!(
+            out.status.success(),
+            "{file}: {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
 }
 
-#[test]
-fn the_toilet_lid_is_lowered_through_the_dataflow() {
-    check_task("toilet-lid", "toilet_lid.toml");
-}
-
-fn safe_stops(report: &serde_json::Value, reason: SafeStopReason) -> Vec<serde_json::Value> {
-    report["safe_stops"]
+/// The run's measurement-timeout safe stops; there must be one, and none terminal.
+fn measurement_timeout_stops(run: &Run) -> Vec<serde_json::Value> {
+    let r = run.report();
+    let reason = SafeStopReason::Controller(tonav::control::SafeStopReason::MeasurementTimeout);
+    let stops: Vec<serde_json::Value> = r["safe_stops"]
         .as_array()
         .expect("safe_stops")
         .iter()
         .filter(|s| s["reason"] == serde_json::to_value(reason).expect("reason"))
         .cloned()
-        .collect()
+        .collect();
+    assert!(
+        !stops.is_empty(),
+        "no measurement-timeout stop: {r}\n{}",
+        run.log
+    );
+    assert!(stops.iter().all(|s| s["terminal"] == false), "{stops:?}");
+    stops
 }
 
 #[test]
@@ -250,18 +324,9 @@ fn a_segmenter_killed_mid_approach_safe_stops_the_mission_until_it_is_restarted(
             ..Faults::default()
         },
     );
-    let r = &run.report;
+    let r = run.report();
     assert!(dir.exists(), "the segmenter never aborted:\n{}", run.log);
-    let stops = safe_stops(
-        r,
-        SafeStopReason::Controller(tonav::control::SafeStopReason::MeasurementTimeout),
-    );
-    assert!(
-        !stops.is_empty(),
-        "no measurement-timeout stop: {r}\n{}",
-        run.log
-    );
-    assert!(stops.iter().all(|s| s["terminal"] == false), "{stops:?}");
+    measurement_timeout_stops(&run);
     assert_eq!(
         r["success"], true,
         "no recovery after the restart: {r}\n{}",
@@ -279,16 +344,8 @@ fn a_stalled_camera_safe_stops_the_mission_until_frames_come_again() {
             ..Faults::default()
         },
     );
-    let r = &run.report;
-    let stops = safe_stops(
-        r,
-        SafeStopReason::Controller(tonav::control::SafeStopReason::MeasurementTimeout),
-    );
-    assert!(
-        !stops.is_empty(),
-        "no measurement-timeout stop: {r}\n{}",
-        run.log
-    );
+    let r = run.report();
+    measurement_timeout_stops(&run);
     assert_eq!(r["success"], true, "{r}\n{}", run.log);
 }
 
@@ -303,7 +360,7 @@ fn malformed_messages_are_counted_and_refused_by_reason() {
             ..Faults::default()
         },
     );
-    let refused = &run.stats["refused"];
+    let refused = &run.stats()["refused"];
     // tamper.py spoils every 25th image (wrong encoding), depth (wrong size) and
     // mask answer (no stamp): each is refused with its reason, and the mission goes on.
     assert!(
@@ -318,5 +375,11 @@ fn malformed_messages_are_counted_and_refused_by_reason() {
         refused["masks"]["missing_stamp"].as_u64().unwrap_or(0) >= 1,
         "{refused}"
     );
-    assert_eq!(run.report["success"], true, "{}\n{}", run.report, run.log);
+    assert_eq!(
+        run.report()["success"],
+        true,
+        "{}\n{}",
+        run.report(),
+        run.log
+    );
 }

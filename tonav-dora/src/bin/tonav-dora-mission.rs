@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Arg, ArgAction, ArgGroup, Command, value_parser};
+use tonav_dora::ScenarioChoice;
 use tonav_dora::mission_node::{MissionDevices, MissionNodeOptions, run};
 
 fn parse_base(spec: &str) -> Result<Option<std::net::IpAddr>, String> {
@@ -23,55 +24,45 @@ fn parse_base(spec: &str) -> Result<Option<std::net::IpAddr>, String> {
 }
 
 fn main() -> ExitCode {
-    let m = Command::new("tonav-dora-mission")
-        .about("The TONAV-rs mission as a dora node")
-        .arg(
-            Arg::new("sim")
-                .long("sim")
-                .action(ArgAction::SetTrue)
-                .help("drive the simulator node's arm and base, in lockstep with it"),
-        )
-        .arg(
-            Arg::new("robot")
-                .long("robot")
-                .action(ArgAction::SetTrue)
-                .requires("arm")
-                .help("drive the real arm (SocketCAN) and base (DDS)"),
-        )
-        .group(
-            ArgGroup::new("devices")
-                .args(["sim", "robot"])
-                .required(true),
-        )
-        .arg(Arg::new("arm").long("arm").value_name("CAN"))
-        .arg(
-            Arg::new("base")
-                .long("base")
-                .value_name("go2[:ADDR]")
-                .value_parser(parse_base),
-        )
-        .arg(
-            Arg::new("scenario")
-                .long("scenario")
-                .value_name("FILE")
-                .required(true),
-        )
-        .arg(
-            Arg::new("seed")
-                .long("seed")
-                .value_parser(value_parser!(u64)),
-        )
-        .arg(Arg::new("config").long("config").value_name("FILE"))
-        .arg(Arg::new("report").long("report").value_name("FILE"))
-        .arg(Arg::new("stats").long("stats").value_name("FILE"))
-        .arg(
-            Arg::new("answer-wait-s")
-                .long("answer-wait-s")
-                .value_parser(value_parser!(f64))
-                .default_value("2.0")
-                .help("lockstep: wait this long (wall clock) for a mask answer"),
-        )
-        .get_matches();
+    let m = ScenarioChoice::args(
+        Command::new("tonav-dora-mission").about("The TONAV-rs mission as a dora node"),
+    )
+    .arg(
+        Arg::new("sim")
+            .long("sim")
+            .action(ArgAction::SetTrue)
+            .help("drive the simulator node's arm and base, in lockstep with it"),
+    )
+    .arg(
+        Arg::new("robot")
+            .long("robot")
+            .action(ArgAction::SetTrue)
+            .requires("arm")
+            .help("drive the real arm (SocketCAN) and base (DDS)"),
+    )
+    .group(
+        ArgGroup::new("devices")
+            .args(["sim", "robot"])
+            .required(true),
+    )
+    .arg(Arg::new("arm").long("arm").value_name("CAN"))
+    .arg(
+        Arg::new("base")
+            .long("base")
+            .value_name("go2[:ADDR]")
+            .value_parser(parse_base),
+    )
+    .arg(Arg::new("config").long("config").value_name("FILE"))
+    .arg(Arg::new("report").long("report").value_name("FILE"))
+    .arg(Arg::new("stats").long("stats").value_name("FILE"))
+    .arg(
+        Arg::new("answer-wait-s")
+            .long("answer-wait-s")
+            .value_parser(value_parser!(f64))
+            .default_value("2.0")
+            .help("lockstep: wait this long (wall clock) for a mask answer"),
+    )
+    .get_matches();
     let path = |k: &str| m.get_one::<String>(k).map(PathBuf::from);
     let devices = if m.get_flag("robot") {
         MissionDevices::Robot {
@@ -83,8 +74,7 @@ fn main() -> ExitCode {
     };
     let options = MissionNodeOptions {
         devices,
-        scenario: path("scenario").unwrap_or_default(),
-        seed: m.get_one::<u64>("seed").copied(),
+        scenario: ScenarioChoice::from_matches(&m),
         config: path("config"),
         report: path("report"),
         stats: path("stats"),

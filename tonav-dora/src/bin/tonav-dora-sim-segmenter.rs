@@ -6,40 +6,31 @@ use std::process::ExitCode;
 
 use clap::{Arg, Command, value_parser};
 use tonav_dora::segmenter_node::{SegmenterNodeOptions, run};
+use tonav_dora::{ScenarioChoice, exit_code};
 
 fn main() -> ExitCode {
-    let m = Command::new("tonav-dora-sim-segmenter")
-        .about("The TONAV-rs simulator's ground-truth segmenter as a dora node")
-        .arg(Arg::new("scenario").long("scenario").value_name("FILE").required(true))
-        .arg(Arg::new("seed").long("seed").value_parser(value_parser!(u64)))
-        .arg(
-            Arg::new("abort-after-requests")
-                .long("abort-after-requests")
-                .value_name("N")
-                .value_parser(value_parser!(u64))
-                .help("fault for tests: abort the process on the N-th request"),
-        )
-        .arg(
-            Arg::new("fault-marker")
-                .long("fault-marker")
-                .value_name("FILE")
-                .help("with --abort-after-requests: abort only if FILE does not exist (and create it)"),
-        )
-        .get_matches();
+    let m = ScenarioChoice::args(
+        Command::new("tonav-dora-sim-segmenter")
+            .about("The TONAV-rs simulator's ground-truth segmenter as a dora node"),
+    )
+    .arg(
+        Arg::new("abort-after-requests")
+            .long("abort-after-requests")
+            .value_name("N")
+            .value_parser(value_parser!(u64))
+            .help("fault for tests: abort the process on the N-th request"),
+    )
+    .arg(
+        Arg::new("fault-marker")
+            .long("fault-marker")
+            .value_name("FILE")
+            .help("with --abort-after-requests: abort only if FILE does not exist (and create it)"),
+    )
+    .get_matches();
     let options = SegmenterNodeOptions {
-        scenario: m
-            .get_one::<String>("scenario")
-            .map(PathBuf::from)
-            .unwrap_or_default(),
-        seed: m.get_one::<u64>("seed").copied(),
+        scenario: ScenarioChoice::from_matches(&m),
         abort_after_requests: m.get_one::<u64>("abort-after-requests").copied(),
         fault_marker: m.get_one::<String>("fault-marker").map(PathBuf::from),
     };
-    match run(&options) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("tonav-dora-sim-segmenter: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    exit_code("tonav-dora-sim-segmenter", run(&options))
 }

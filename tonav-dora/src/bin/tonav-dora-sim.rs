@@ -1,11 +1,11 @@
 //! The simulator node: `tonav-dora-sim --scenario FILE [--seed N] [--real-time-factor F]
 //! [--camera-stall START_S:DURATION_S]`.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Arg, Command, value_parser};
 use tonav_dora::sim_node::{SimNodeOptions, run};
+use tonav_dora::{ScenarioChoice, exit_code};
 
 fn parse_window(s: &str) -> Result<(f64, f64), String> {
     let (a, b) = s
@@ -21,47 +21,27 @@ fn parse_window(s: &str) -> Result<(f64, f64), String> {
 }
 
 fn main() -> ExitCode {
-    let m = Command::new("tonav-dora-sim")
-        .about("The TONAV-rs simulator as a dora node")
-        .arg(
-            Arg::new("scenario")
-                .long("scenario")
-                .value_name("FILE")
-                .required(true),
-        )
-        .arg(
-            Arg::new("seed")
-                .long("seed")
-                .value_parser(value_parser!(u64)),
-        )
-        .arg(
-            Arg::new("real-time-factor")
-                .long("real-time-factor")
-                .value_parser(value_parser!(f64))
-                .help("keep simulated time at most F times as fast as the wall clock"),
-        )
-        .arg(
-            Arg::new("camera-stall")
-                .long("camera-stall")
-                .value_name("START_S:DURATION_S")
-                .value_parser(parse_window)
-                .help("fault: send no frames in this window of simulated time"),
-        )
-        .get_matches();
+    let m = ScenarioChoice::args(
+        Command::new("tonav-dora-sim").about("The TONAV-rs simulator as a dora node"),
+    )
+    .arg(
+        Arg::new("real-time-factor")
+            .long("real-time-factor")
+            .value_parser(value_parser!(f64))
+            .help("keep simulated time at most F times as fast as the wall clock"),
+    )
+    .arg(
+        Arg::new("camera-stall")
+            .long("camera-stall")
+            .value_name("START_S:DURATION_S")
+            .value_parser(parse_window)
+            .help("fault: send no frames in this window of simulated time"),
+    )
+    .get_matches();
     let options = SimNodeOptions {
-        scenario: m
-            .get_one::<String>("scenario")
-            .map(PathBuf::from)
-            .unwrap_or_default(),
-        seed: m.get_one::<u64>("seed").copied(),
+        scenario: ScenarioChoice::from_matches(&m),
         real_time_factor: m.get_one::<f64>("real-time-factor").copied(),
         camera_stall_s: m.get_one::<(f64, f64)>("camera-stall").copied(),
     };
-    match run(&options) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("tonav-dora-sim: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    exit_code("tonav-dora-sim", run(&options))
 }
