@@ -15,22 +15,9 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 VENV="${TONAV_VENV:-python/.venv}"
 
-if [ ! -x "$VENV/bin/python" ]; then
-    PY=""
-    for c in python3.12 $(ls -d "$(pyenv root 2>/dev/null || echo /nonexistent)"/versions/3.12*/bin/python 2>/dev/null | sort -V -r); do
-        if "$c" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' >/dev/null 2>&1; then
-            PY="$c"
-            break
-        fi
-    done
-    if [ -z "$PY" ]; then
-        echo "dataflows/test.sh: Python 3.12 not found (python3.12 on PATH or pyenv's 3.12.x)" >&2
-        exit 1
-    fi
-    echo "dataflows/test.sh: creating $VENV with $PY"
-    "$PY" -m venv "$VENV"
-fi
-VPY="$VENV/bin/python"
+CALLER=dataflows/test.sh
+# shellcheck source=python/venv.sh
+source python/venv.sh
 
 if ! "$VPY" - <<'PYEOF'
 import importlib.metadata as md
