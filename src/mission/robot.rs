@@ -314,7 +314,9 @@ pub fn perception_missing(arm: &ArmReadiness, base: Option<&str>) -> MissionErro
          run it on hardware and has commanded no motion. Supply them through the \
          library: tonav::mission::run_mission with your own RgbdCamera and Segmenter \
          (example in the tonav::mission::robot docs). `tonav robot --dry-run` runs the \
-         whole mission through the drivers' encoding against the simulator",
+         whole mission through the drivers' encoding against the simulator; the \
+         tonav-dora mission node runs it on the robot with the dora hub's RealSense \
+         and SAM2 nodes (dataflows/ROBOT.md)",
         arm.firmware,
         arm.codec,
         base.map_or(String::new(), |b| format!(", base {b} ready"))
