@@ -429,3 +429,63 @@ fn loops_run_at_their_rate_in_simulated_time() {
         .is_err()
     );
 }
+
+/// The segmenter model run apart from the world (as the dora segmenter node runs it, on
+/// the instance ids the simulator publishes) answers every request as the in-process
+/// segmenter does: the same losses, latencies and masks, with the scenario's
+/// imperfections (drops, outliers, mask noise) on.
+#[test]
+fn the_segmenter_model_apart_from_the_world_answers_as_the_segmenter_does() {
+    let mut sc = scenario("drawer");
+    sc.robot.start = PlanarPose {
+        x_m: 0.5,
+        y_m: 0.5,
+        yaw_rad: 0.0,
+    };
+    sc.segmenter.max_pending = 10_000;
+    sc.segmenter.drop_probability = 0.2;
+    sc.segmenter.outlier_probability = 0.2;
+    sc.segmenter.mask_noise_probability = 0.5;
+    let sim = Sim::new(&sc).unwrap();
+    let mut cam = sim.camera().unwrap();
+    let mut seg = sim.segmenter().unwrap();
+    let mut model = tonav_sim::SegmenterModel::new(&sc);
+    let instances = sim.instances().unwrap();
+    let target = sim.target_instance().unwrap();
+    let mut expected = std::collections::BTreeMap::new();
+    let mut answered = std::collections::BTreeMap::new();
+    for step in 0..2000 {
+        if step % 10 == 0 && step < 1600 {
+            let frame = cam.capture().unwrap();
+            let (w, h) = frame.intrinsics.size();
+            let id = seg.submit(&frame, &sc.task.query).unwrap();
+            let inst = tonav_sim::instance_named(&sc.task.query, &instances, target);
+            let t_s = sim.now().as_secs_f64();
+            let answer = model.answer(t_s, cam.instance_ids(), w as usize, h as usize, inst);
+            expected.insert(id, (sim.now(), answer));
+        }
+        while let Some(a) = seg.poll().unwrap() {
+            let mask = a.mask.map(|m| m.data().to_vec());
+            answered.insert(a.request, (seg.last_latency().unwrap(), mask));
+        }
+        sim.step().unwrap();
+    }
+    let mut lost = 0;
+    for (id, (_, e)) in &expected {
+        match (e, answered.get(id)) {
+            (tonav_sim::ModelAnswer::Lost, None) => lost += 1,
+            (tonav_sim::ModelAnswer::Answer { latency_s, mask }, Some((latency, got))) => {
+                assert!((latency.as_secs_f64() - latency_s).abs() < 1e-9, "{id:?}");
+                assert_eq!(got, mask, "{id:?}");
+            }
+            (e, got) => panic!("{id:?}: model {e:?}, segmenter {got:?}"),
+        }
+    }
+    assert!(
+        lost > 0 && lost < expected.len(),
+        "{lost} of {} lost",
+        expected.len()
+    );
+    assert_eq!(model.stats().outliers, seg.stats().outliers);
+    assert_eq!(model.stats().noisy, seg.stats().noisy);
+}
