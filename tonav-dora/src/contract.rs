@@ -62,7 +62,9 @@ mod keys {
     pub(super) const MODE: &str = "mode";
     pub(super) const ENABLED: &str = "enabled";
     pub(super) const STEP: &str = "tonav_step";
-    pub(super) const COMMANDS: &str = "tonav_commands";
+    pub(super) const LAST_TWIST: &str = "tonav_last_twist";
+    pub(super) const LAST_JOINT_COMMAND: &str = "tonav_last_joint_command";
+    pub(super) const SEQ: &str = "tonav_seq";
     pub(super) const TASK_SUCCESS: &str = "task_success";
     pub(super) const WORLD_FROM_BASE: &str = "world_from_base";
     pub(super) const COLLISIONS: &str = "base_collisions";
@@ -937,39 +939,62 @@ pub struct Advance {
     /// The request's number: the answer (`sim_state`) echoes it, and a repeated
     /// request is answered again without stepping.
     pub step: u64,
-    /// How many commands (`twist`, `joint_command`) the mission had sent before it:
-    /// dora orders messages within one input, not across inputs, so the simulator
-    /// waits for them before it steps.
-    pub commands: u64,
+    /// The sequence number ([`command_seq`]) of the last `twist` the mission sent
+    /// before it (0: none). dora orders messages within one input, not across inputs,
+    /// so the simulator waits for it before it steps.
+    pub last_twist: u64,
+    /// The same for the last `joint_command`.
+    pub last_joint_command: u64,
 }
 
-/// Encodes an `advance`: the deadline as the payload (`UInt64`, ns), `tonav_step` and
-/// `tonav_commands` as metadata.
+fn int_param(v: u64) -> Parameter {
+    Parameter::Integer(i64::try_from(v).unwrap_or(i64::MAX))
+}
+
+fn count_param(params: &MetadataParameters, key: &str) -> u64 {
+    integer(params, key)
+        .and_then(|v| u64::try_from(v).ok())
+        .unwrap_or(0)
+}
+
+/// Encodes an `advance`: the deadline as the payload (`UInt64`, ns), the step and the
+/// last commands' sequence numbers as metadata.
 #[must_use]
 pub fn encode_advance(advance: &Advance) -> (u64, MetadataParameters) {
-    let int = |v: u64| Parameter::Integer(i64::try_from(v).unwrap_or(i64::MAX));
     let mut p = MetadataParameters::new();
-    p.insert(keys::STEP.into(), int(advance.step));
-    p.insert(keys::COMMANDS.into(), int(advance.commands));
+    p.insert(keys::STEP.into(), int_param(advance.step));
+    p.insert(keys::LAST_TWIST.into(), int_param(advance.last_twist));
+    p.insert(
+        keys::LAST_JOINT_COMMAND.into(),
+        int_param(advance.last_joint_command),
+    );
     (advance.deadline.as_nanos(), p)
 }
 
-/// Decodes an `advance` (a missing step or command count reads as 0).
+/// Decodes an `advance` (a missing number reads as 0).
 ///
 /// # Errors
 /// [`Refusal::WrongType`] / [`Refusal::WrongSize`].
 pub fn decode_advance(data: &DoraArray, params: &MetadataParameters) -> Result<Advance, Refused> {
     let deadline = one_u64(data, "advance (UInt64 × 1)").map(Timestamp::from_nanos)?;
-    let count = |key| {
-        integer(params, key)
-            .and_then(|v| u64::try_from(v).ok())
-            .unwrap_or(0)
-    };
     Ok(Advance {
         deadline,
-        step: count(keys::STEP),
-        commands: count(keys::COMMANDS),
+        step: count_param(params, keys::STEP),
+        last_twist: count_param(params, keys::LAST_TWIST),
+        last_joint_command: count_param(params, keys::LAST_JOINT_COMMAND),
     })
+}
+
+/// A command's sequence number (`tonav_seq`; 0 when it has none): the mission numbers
+/// its commands 1, 2, … across `twist` and `joint_command`.
+#[must_use]
+pub fn command_seq(params: &MetadataParameters) -> u64 {
+    count_param(params, keys::SEQ)
+}
+
+/// Numbers a command (see [`command_seq`]).
+pub fn set_command_seq(params: &mut MetadataParameters, seq: u64) {
+    params.insert(keys::SEQ.into(), int_param(seq));
 }
 
 #[cfg(test)]
@@ -1198,10 +1223,14 @@ mod tests {
         }
 
         #[test]
-        fn advances_round_trip(deadline in 0..u64::MAX / 2, step in 0..u64::MAX / 2, commands in 0..u64::MAX / 2) {
-            let a = Advance { deadline: Timestamp::from_nanos(deadline), step, commands };
+        fn advances_and_command_numbers_round_trip(deadline in 0..u64::MAX / 2, step in 0..u64::MAX / 2, twist in 0..u64::MAX / 2, joint in 0..u64::MAX / 2) {
+            let a = Advance { deadline: Timestamp::from_nanos(deadline), step, last_twist: twist, last_joint_command: joint };
             let (data, p) = encode_advance(&a);
             prop_assert_eq!(decode_advance(&data.into_arrow(), &p).expect("advance"), a);
+            let (_, mut p) = encode_twist(Timestamp::from_nanos(deadline), &BaseTwist { vx_m_s: 0.0, vy_m_s: 0.0, yaw_rate_rad_s: 0.0 });
+            prop_assert_eq!(command_seq(&p), 0);
+            set_command_seq(&mut p, twist);
+            prop_assert_eq!(command_seq(&p), twist);
         }
 
         #[test]

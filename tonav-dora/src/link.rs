@@ -102,6 +102,9 @@ pub struct LinkStats {
     pub requests: u64,
     /// Steps asked again because their answer was late.
     pub advance_retries: u64,
+    /// Answers to a step that had been answered already: the first answer to a step
+    /// asked again came late rather than not at all (or both answers came).
+    pub repeated_step_answers: u64,
     /// Times the mission stopped waiting for the segmenter (no answer within the wait).
     pub segmenter_timeouts: u64,
     /// Upstream nodes that failed (`NodeFailed`) or closed an input.
@@ -144,8 +147,10 @@ pub struct MissionLink {
     /// The last step asked for (`advance`'s `tonav_step`) and the last one answered
     /// (`sim_state` echoes it).
     steps: (u64, u64),
-    /// Commands (`twist`, `joint_command`) sent so far: each `advance` says how many.
+    /// Commands (`twist`, `joint_command`) sent so far, and the numbers of the last
+    /// `twist` and the last `joint_command`: each `advance` names the last ones.
     commands_sent: u64,
+    last_commands: (u64, u64),
     answers: VecDeque<(MaskAnswer, Timestamp)>,
     outstanding: BTreeMap<u64, Outstanding>,
     next_request: u64,
@@ -215,6 +220,7 @@ impl MissionLink {
             sim_state: None,
             steps: (0, 0),
             commands_sent: 0,
+            last_commands: (0, 0),
             answers: VecDeque::new(),
             outstanding: BTreeMap::new(),
             next_request: 1,
@@ -267,15 +273,22 @@ impl MissionLink {
             })
     }
 
-    /// Sends a command to the simulator's devices, counted for the next `advance`.
+    /// Sends a command to the simulator's devices, numbered for the next `advance`.
     fn send_command(
         &mut self,
         output: &'static str,
-        params: MetadataParameters,
+        mut params: MetadataParameters,
         data: impl IntoArrow,
     ) -> Result<(), LinkError> {
+        let seq = self.commands_sent + 1;
+        contract::set_command_seq(&mut params, seq);
         self.send(output, params, data)?;
-        self.commands_sent += 1;
+        self.commands_sent = seq;
+        if output == ids::TWIST {
+            self.last_commands.0 = seq;
+        } else {
+            self.last_commands.1 = seq;
+        }
         Ok(())
     }
 
@@ -401,6 +414,9 @@ impl MissionLink {
                         self.joints_enabled = contract::joints_enabled(p);
                     }),
                     ids::SIM_STATE => contract::decode_sim_state(&data, p).map(|s| {
+                        if s.step <= self.steps.1 {
+                            self.stats.repeated_step_answers += 1;
+                        }
                         self.steps.1 = self.steps.1.max(s.step);
                         self.sim_now = s.now;
                         self.sim_state = Some(s);
@@ -464,7 +480,8 @@ impl MissionLink {
         let (data, p) = contract::encode_advance(&contract::Advance {
             deadline,
             step,
-            commands: self.commands_sent,
+            last_twist: self.last_commands.0,
+            last_joint_command: self.last_commands.1,
         });
         self.send(ids::ADVANCE, p.clone(), data)?;
         let mut asked = Instant::now();

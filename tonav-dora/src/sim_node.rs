@@ -30,9 +30,10 @@ pub struct SimNodeOptions {
     pub camera_stall_s: Option<(f64, f64)>,
 }
 
-/// How long a step waits for the commands sent before it (they come on other inputs,
-/// which dora does not order against `advance`) before it is taken without them.
-pub const COMMAND_WAIT: Duration = Duration::from_secs(1);
+/// How long a step waits for the last commands sent before it (they come on other
+/// inputs, which dora does not order against `advance`) before it is taken without
+/// them (a message lost on the way).
+pub const COMMAND_WAIT: Duration = Duration::from_millis(300);
 
 /// The simulator and its devices, and what the node has sent.
 struct SimNode {
@@ -44,8 +45,8 @@ struct SimNode {
     node: DoraNode,
     started: Instant,
     last_frame: Option<Timestamp>,
-    /// Commands (`twist`, `joint_command`) received so far.
-    commands: u64,
+    /// The numbers of the newest `twist` and `joint_command` received.
+    seen: (u64, u64),
 }
 
 impl SimNode {
@@ -67,14 +68,16 @@ impl SimNode {
         p: &MetadataParameters,
         data: &dora_node_api::DoraArray,
     ) -> Result<(), NodeError> {
-        self.commands += 1;
+        let seq = contract::command_seq(p);
         if input == ids::TWIST {
+            self.seen.0 = self.seen.0.max(seq);
             match contract::decode_twist(data, p) {
                 Ok(t) => self.base.send_twist(&t)?,
                 Err(r) => eprintln!("tonav-dora-sim: twist {r}"),
             }
             return Ok(());
         }
+        self.seen.1 = self.seen.1.max(seq);
         match contract::decode_joint_command(data, p) {
             Ok(JointCommand::Mit(c)) => self.arm.send_mit(&c)?,
             Ok(JointCommand::Position(q)) => self.arm.send_position(&q)?,
@@ -134,8 +137,8 @@ impl SimNode {
 
 /// Runs the node until its inputs close or it is stopped.
 ///
-/// A step is taken once the commands the mission sent before asking for it have
-/// arrived (`advance` counts them), or after [`COMMAND_WAIT`].
+/// A step is taken once the last commands the mission sent before asking for it have
+/// arrived (`advance` names them), or after [`COMMAND_WAIT`].
 ///
 /// # Errors
 /// A scenario that does not load, the simulator's errors, dora's.
@@ -152,7 +155,7 @@ pub fn run(options: &SimNodeOptions) -> Result<(), NodeError> {
         node,
         started: Instant::now(),
         last_frame: None,
-        commands: 0,
+        seen: (0, 0),
     };
     let mut pending: Option<(Advance, Instant)> = None;
     while let Some((id, metadata, data)) = next_input(&mut events) {
@@ -172,12 +175,13 @@ pub fn run(options: &SimNodeOptions) -> Result<(), NodeError> {
             other => eprintln!("tonav-dora-sim: unknown input {other}"),
         }
         if let Some((a, since)) = pending {
-            let complete = s.commands >= a.commands;
+            let complete = s.seen.0 >= a.last_twist && s.seen.1 >= a.last_joint_command;
             if complete || since.elapsed() >= COMMAND_WAIT {
                 if !complete {
                     eprintln!(
-                        "tonav-dora-sim: step {} taken with {} of its {} commands",
-                        a.step, s.commands, a.commands
+                        "tonav-dora-sim: step {} taken without its last commands \
+                         (twist {} of {}, joint command {} of {})",
+                        a.step, s.seen.0, a.last_twist, s.seen.1, a.last_joint_command
                     );
                 }
                 s.step(&a, options)?;
