@@ -80,7 +80,20 @@ def _decode(storage: pa.Array, metadata: dict[str, Any]) -> np.ndarray:
     raise RuntimeError(f"Unsupported image encoding: {encoding}")
 
 
-class FakeQwen:
+class _CachesImages:
+    """What both hub nodes do first: any input whose id contains "image" is decoded
+    and kept under that id."""
+
+    frames: dict[str, np.ndarray]
+
+    def _cached(self, event_id: str, value: pa.Array, metadata: dict[str, Any]) -> bool:
+        if "image" not in event_id:
+            return False
+        self.frames[event_id] = _decode(value, metadata)
+        return True
+
+
+class FakeQwen(_CachesImages):
     """dora-qwen2-5-vl's message handling; `answer(image_rgb, texts) -> str` is the model."""
 
     def __init__(self, answer: Callable[[np.ndarray, list[str]], str]) -> None:
@@ -91,8 +104,7 @@ class FakeQwen:
 
     def on_input(self, event_id: str, value: pa.Array, metadata: dict[str, Any]) -> list[Output]:
         metadata = dict(metadata)
-        if "image" in event_id:
-            self.frames[event_id] = _decode(value, metadata)
+        if self._cached(event_id, value, metadata):
             return []
         if "text" in event_id:
             texts = value.to_pylist()
@@ -116,7 +128,7 @@ def box_masks(boxes: np.ndarray, width: int, height: int) -> np.ndarray:
     return masks
 
 
-class FakeSam2:
+class FakeSam2(_CachesImages):
     """dora-sam2's message handling; `model(image_rgb, boxes N×4) -> N×H×W bool` is SAM2."""
 
     def __init__(self, model: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> None:
@@ -126,8 +138,7 @@ class FakeSam2:
 
     def on_input(self, event_id: str, value: pa.Array, metadata: dict[str, Any]) -> list[Output]:
         metadata = dict(metadata)
-        if "image" in event_id:
-            self.frames[event_id] = _decode(value, metadata)
+        if self._cached(event_id, value, metadata):
             return []
         if "boxes2d" in event_id:
             if len(value) == 0:
