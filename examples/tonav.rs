@@ -259,6 +259,12 @@ fn teleop_cli() -> Command {
         .arg(Arg::new("episodes").long("episodes").value_parser(clap::value_parser!(usize)).default_value("10"))
         .arg(Arg::new("position-only").long("position-only").action(ArgAction::SetTrue))
         .arg(
+            Arg::new("thumbnail")
+                .long("thumbnail")
+                .action(ArgAction::SetTrue)
+                .help("With --record in the simulator: also record observation.environment_state, the camera's 16x12 RGB-D thumbnail (768 values), for policies trained without the image (CPU-sized; see README, Table II)"),
+        )
+        .arg(
             Arg::new("seconds")
                 .long("seconds")
                 .value_parser(positive_finite)
@@ -283,6 +289,11 @@ fn teleop_cmd(m: &ArgMatches, interrupt: &Arc<AtomicBool>) -> Result<bool, Missi
             ));
         }
         (master, follower) => {
+            if m.get_flag("thumbnail") {
+                return Err(MissionError::Refused(
+                    "--thumbnail records the simulator's camera; with CAN arms no camera is recorded".into(),
+                ));
+            }
             let seconds = m.get_one::<f64>("seconds").copied().unwrap_or(60.0);
             return teleop::hardware(
                 master,
@@ -302,6 +313,7 @@ fn teleop_cmd(m: &ArgMatches, interrupt: &Arc<AtomicBool>) -> Result<bool, Missi
             .collect(),
         record: m.get_one::<String>("record").map(PathBuf::from),
         position_only: m.get_flag("position-only"),
+        thumbnail: m.get_flag("thumbnail"),
         episodes: m.get_one::<usize>("episodes").copied().unwrap_or(10),
     };
     let run = if m.get_flag("randomize") {

@@ -82,6 +82,7 @@ fn randomised_recording_marks_mode_and_per_episode_draws() {
         tasks: vec![("lamp".into(), scenario_path("lamp"))],
         record: Some(dir.clone()),
         position_only: true,
+        thumbnail: false,
         episodes: 2,
     };
     let never = Arc::new(AtomicBool::new(false));

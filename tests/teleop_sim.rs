@@ -155,6 +155,7 @@ fn record_all_tasks_when_asked() {
         tasks,
         record: Some(dir.into()),
         position_only: false,
+        thumbnail: false,
         episodes: 10,
     };
     tonav::teleop::sim::run_command(&cmd, &mut |line| eprintln!("{line}")).unwrap();
@@ -310,6 +311,7 @@ fn recordings_that_cannot_be_made_are_refused_before_anything_runs() {
         tasks: tasks.clone(),
         record: Some(dir.clone()),
         position_only: false,
+        thumbnail: false,
         episodes: 1,
     };
     let err = run_command(&cmd, &mut |l| lines.push(l.to_owned())).unwrap_err();

@@ -6,9 +6,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use tonav_core::{DEFAULT_CHUNK_STEP, JointState, PIPER_ARM_JOINTS, TimeDelta, Timestamp};
-use tonav_hw::{RgbImage, RgbdFrame};
+use tonav_hw::RgbdFrame;
 use tonav_policy::act::{ActConfig, ActError, ActPolicy, ImageResize, Observation, VelocitySource};
-use tonav_policy::features::ACTION_VELOCITY;
+use tonav_policy::features::{ACTION_VELOCITY, ENVIRONMENT_STATE};
+use tonav_policy::thumbnail::{THUMBNAIL_COLS, THUMBNAIL_LEN, THUMBNAIL_ROWS, rgbd_thumbnail};
 
 use super::MissionError;
 use super::devices::{ArmChunk, CHUNK_LEN, ChunkSource};
@@ -143,7 +144,9 @@ pub struct InferenceStats {
 }
 
 /// Checks the checkpoint's state, action and camera count against the Piper arm and the
-/// robot's single camera.
+/// robot's single camera: one camera input, or none and an environment state of the
+/// camera's RGB-D thumbnail ([`tonav_policy::thumbnail`], `tonav teleop --thumbnail`),
+/// or both.
 ///
 /// # Errors
 /// [`ActSourceError::Mismatch`] naming the key that does not fit.
@@ -163,12 +166,20 @@ pub fn check_robot_fit(config: &ActConfig) -> Result<(), ActSourceError> {
             });
         }
     }
+    if let Some(n) = config.env_state_dim
+        && n != THUMBNAIL_LEN
+    {
+        return Err(ActSourceError::Mismatch {
+            key: ENVIRONMENT_STATE.to_owned(),
+            reason: format!(
+                "shape [{n}]; the mission feeds the camera's RGB-D thumbnail there                  ({THUMBNAIL_LEN} values, as `tonav teleop --thumbnail` records it)"
+            ),
+        });
+    }
     match config.cameras.as_slice() {
         [_] => Ok(()),
-        [] => Err(ActSourceError::Mismatch {
-            key: "observation.images".to_owned(),
-            reason: "the checkpoint has no camera; the mission feeds the base camera".into(),
-        }),
+        // LeRobot's ACT has an image or an environment state: the config checked it.
+        [] => Ok(()),
         [first, second, ..] => Err(ActSourceError::Mismatch {
             key: second.key.clone(),
             reason: format!(
@@ -185,9 +196,21 @@ fn fit_camera(
     config: &ActConfig,
     width_px: u32,
     height_px: u32,
-) -> Result<ImageResize, ActSourceError> {
+) -> Result<Option<ImageResize>, ActSourceError> {
     check_robot_fit(config)?;
-    let cam = &config.cameras[0];
+    if config.env_state_dim.is_some()
+        && (width_px < THUMBNAIL_COLS as u32 || height_px < THUMBNAIL_ROWS as u32)
+    {
+        return Err(ActSourceError::Mismatch {
+            key: ENVIRONMENT_STATE.to_owned(),
+            reason: format!(
+                "the camera's {width_px}x{height_px} px image is smaller than the                  {THUMBNAIL_COLS}x{THUMBNAIL_ROWS} thumbnail"
+            ),
+        });
+    }
+    let Some(cam) = config.cameras.first() else {
+        return Ok(None);
+    };
     if width_px == 0 || height_px == 0 {
         return Err(ActSourceError::Mismatch {
             key: cam.key.clone(),
@@ -212,10 +235,12 @@ fn fit_camera(
             ),
         });
     }
-    ImageResize::new(width_px, height_px, cam).map_err(|e| ActSourceError::Mismatch {
-        key: cam.key.clone(),
-        reason: e.to_string(),
-    })
+    ImageResize::new(width_px, height_px, cam)
+        .map(Some)
+        .map_err(|e| ActSourceError::Mismatch {
+            key: cam.key.clone(),
+            reason: e.to_string(),
+        })
 }
 
 /// A chunk computed but not yet delivered.
@@ -227,7 +252,8 @@ struct Pending {
 
 /// The manipulation's chunks from a LeRobot ACT checkpoint, a [`ChunkSource`]: at every
 /// 30 Hz chunk tick of the manipulation stage it builds LeRobot's observation from the
-/// arm's joint state and the base camera's colour image, runs the [`ActPolicy`] forward
+/// arm's joint state and the base camera's colour image (and, for a checkpoint with an
+/// environment state, the camera's RGB-D thumbnail), runs the [`ActPolicy`] forward
 /// and hands the predicted chunk (positions, and the velocity head's velocities or
 /// finite differences of the positions) to the chunk executor, stamped with the
 /// observation's time.
@@ -250,10 +276,13 @@ struct Pending {
 ///   joints and the gripper: the 7th state value is
 ///   [`ActSourceOptions::gripper_state`], the 7th action value is ignored — the mission
 ///   does not drive the gripper);
-/// - exactly one camera (any key, e.g. `observation.images.front`), fed with the base
+/// - one camera (any key, e.g. `observation.images.front`), fed with the base
 ///   camera's colour image; a camera of a different size but the same aspect ratio
 ///   (within [`MAX_ASPECT_MISMATCH`]) is resized bilinearly (half-pixel centres, no
 ///   antialiasing), any other is refused;
+/// - and/or an `observation.environment_state` of [`THUMBNAIL_LEN`] values, fed with
+///   the base camera's RGB-D thumbnail ([`rgbd_thumbnail`]; recorded by `tonav teleop
+///   --thumbnail`): a policy that sees the scene without an image backbone;
 /// - the chunk is cut to the executor's [`CHUNK_LEN`] steps of 1/30 s.
 ///
 /// A checkpoint that does not fit is an [`ActSourceError::Mismatch`] naming the feature
@@ -263,9 +292,11 @@ pub struct ActSource {
     policy: ActPolicy,
     dir: PathBuf,
     options: ActSourceOptions,
-    camera: Option<ImageResize>,
+    /// The bound camera's size and the resize to the checkpoint's image, if it has one.
+    camera: Option<((u32, u32), Option<ImageResize>)>,
     state: Vec<f32>,
     image: Vec<f32>,
+    thumbnail: Vec<f32>,
     pending: Option<Pending>,
     stats: InferenceStats,
     forward_sum_s: f64,
@@ -298,9 +329,12 @@ impl ActSource {
         })?;
         let config = policy.config();
         check_robot_fit(config)?;
-        let cam = &config.cameras[0];
-        let image = vec![0.0; 3 * cam.height * cam.width];
+        let image = config
+            .cameras
+            .first()
+            .map_or_else(Vec::new, |cam| vec![0.0; 3 * cam.height * cam.width]);
         let state = vec![0.0; config.state_dim];
+        let thumbnail = vec![0.0; config.env_state_dim.map_or(0, |_| THUMBNAIL_LEN)];
         Ok(Self {
             policy,
             dir: dir.to_path_buf(),
@@ -308,6 +342,7 @@ impl ActSource {
             camera: None,
             state,
             image,
+            thumbnail,
             pending: None,
             stats: InferenceStats::default(),
             forward_sum_s: 0.0,
@@ -327,11 +362,14 @@ impl ActSource {
     pub fn load_report(&self) -> String {
         let c = self.policy.config();
         let head = self.policy.velocity_source() == VelocitySource::Head;
-        let cameras: Vec<String> = c
+        let mut cameras: Vec<String> = c
             .cameras
             .iter()
             .map(|cam| format!("{} {}x{}", cam.key, cam.width, cam.height))
             .collect();
+        if let Some(n) = c.env_state_dim {
+            cameras.push(format!("{ENVIRONMENT_STATE} {n} (the RGB-D thumbnail)"));
+        }
         let mut line = format!(
             "checkpoint {}: state {}, action {}, {}, chunk {}, dim {}; velocities from {}",
             self.dir.display(),
@@ -411,7 +449,10 @@ impl ActSource {
             ..self.options
         };
         options.validate()?;
-        self.camera = Some(fit_camera(self.policy.config(), width_px, height_px)?);
+        self.camera = Some((
+            (width_px, height_px),
+            fit_camera(self.policy.config(), width_px, height_px)?,
+        ));
         self.options = options;
         self.pending = None;
         self.stats = InferenceStats::default();
@@ -425,36 +466,45 @@ impl ActSource {
         &mut self,
         stamp: Timestamp,
         state: &JointState<PIPER_ARM_JOINTS>,
-        image: &RgbImage<'_>,
+        frame: &RgbdFrame<'_>,
     ) -> Result<(ArmChunk, f64), ActSourceError> {
+        let image = &frame.color;
+        let size = (image.width(), image.height());
         if self.camera.is_none() {
-            self.camera = Some(fit_camera(
-                self.policy.config(),
-                image.width(),
-                image.height(),
-            )?);
+            self.camera = Some((size, fit_camera(self.policy.config(), size.0, size.1)?));
         }
-        let Some(fit) = self
-            .camera
-            .as_ref()
-            .filter(|f| f.input_size() == (image.width(), image.height()))
-        else {
-            let (w, h) = self.camera.as_ref().map_or((0, 0), ImageResize::input_size);
+        let input_key = || {
+            let c = self.policy.config();
+            c.cameras
+                .first()
+                .map_or_else(|| ENVIRONMENT_STATE.to_owned(), |cam| cam.key.clone())
+        };
+        let Some((_, fit)) = self.camera.as_ref().filter(|(bound, _)| *bound == size) else {
+            let (w, h) = self.camera.as_ref().map_or((0, 0), |(bound, _)| *bound);
             return Err(ActSourceError::Mismatch {
-                key: self.policy.config().cameras[0].key.clone(),
+                key: input_key(),
                 reason: format!(
                     "a {}x{} px frame arrived, the source was prepared for {w}x{h} px",
-                    image.width(),
-                    image.height(),
+                    size.0, size.1,
                 ),
             });
         };
         let started = Instant::now();
-        fit.fill(image, &mut self.image)
-            .map_err(|e| ActSourceError::Mismatch {
-                key: self.policy.config().cameras[0].key.clone(),
+        if let Some(fit) = fit {
+            fit.fill(image, &mut self.image)
+                .map_err(|e| ActSourceError::Mismatch {
+                    key: input_key(),
+                    reason: e.to_string(),
+                })?;
+        }
+        if !self.thumbnail.is_empty() {
+            let mut t = [0.0; THUMBNAIL_LEN];
+            rgbd_thumbnail(image, &frame.depth, &mut t).map_err(|e| ActSourceError::Mismatch {
+                key: ENVIRONMENT_STATE.to_owned(),
                 reason: e.to_string(),
             })?;
+            self.thumbnail.copy_from_slice(&t);
+        }
         for (j, s) in self.state.iter_mut().enumerate() {
             *s = if j < PIPER_ARM_JOINTS {
                 state.position_rad[j] as f32
@@ -463,11 +513,13 @@ impl ActSource {
             };
         }
         let images = [self.image.as_slice()];
+        let n_images = usize::from(!self.image.is_empty());
         let prediction = self
             .policy
             .predict(&Observation {
                 state: &self.state,
-                images: &images,
+                env_state: &self.thumbnail,
+                images: &images[..n_images],
             })
             .map_err(ActSourceError::Inference)?;
         let chunk = prediction
@@ -539,10 +591,10 @@ impl ChunkSource for ActSource {
         let mut out = self.take_due(stamp);
         if self.pending.is_none() {
             let frame = frame.ok_or_else(|| ActSourceError::Mismatch {
-                key: self.policy.config().cameras[0].key.clone(),
+                key: "observation".to_owned(),
                 reason: "no camera frame was given".into(),
             })?;
-            let (chunk, wall_s) = self.infer(stamp, state, &frame.color)?;
+            let (chunk, wall_s) = self.infer(stamp, state, frame)?;
             let ready_at = stamp.saturating_add(self.latency(wall_s)?);
             self.pending = Some(Pending { ready_at, chunk });
             if out.is_none() {
@@ -566,6 +618,7 @@ mod tests {
         ActConfig {
             state_dim: state,
             action_dim: action,
+            env_state_dim: None,
             cameras: cameras
                 .iter()
                 .map(|&(key, height, width)| CameraFeature {
@@ -585,6 +638,7 @@ mod tests {
             latent_dim: 8,
             norm_visual: NormMode::MeanStd,
             norm_state: NormMode::MinMax,
+            norm_env: NormMode::Identity,
             norm_action: NormMode::MeanStd,
         }
     }
@@ -637,6 +691,21 @@ mod tests {
         }
         fit_camera(&c, 192, 128).unwrap();
         fit_camera(&c, 96, 64).unwrap();
+    }
+
+    #[test]
+    fn a_thumbnail_checkpoint_needs_no_camera_input_and_the_thumbnails_size() {
+        let mut c = config(7, 7, &[]);
+        c.env_state_dim = Some(THUMBNAIL_LEN);
+        check_robot_fit(&c).unwrap();
+        assert!(fit_camera(&c, 160, 120).unwrap().is_none());
+        assert_eq!(mismatch_key(fit_camera(&c, 15, 12)), ENVIRONMENT_STATE);
+        c.env_state_dim = Some(6);
+        assert_eq!(mismatch_key(check_robot_fit(&c)), ENVIRONMENT_STATE);
+        // With a camera too, both are fed.
+        let mut both = config(7, 7, &[("observation.images.front", 60, 80)]);
+        both.env_state_dim = Some(THUMBNAIL_LEN);
+        assert!(fit_camera(&both, 160, 120).unwrap().is_some());
     }
 
     #[test]

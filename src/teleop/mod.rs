@@ -30,11 +30,12 @@ use tonav_control::{
     VelocityReferenceConfig,
 };
 use tonav_core::{JointLimits, JointVector, PIPER_ARM_JOINTS, Timestamp};
-use tonav_dataset::{DatasetWriter, Frame, RgbFrame};
+use tonav_dataset::{DatasetWriter, ENVIRONMENT_STATE, Frame, RgbFrame};
 use tonav_hw::{
     Arm, Error as _, ErrorKind, FixedRateLoop, Gripper, GripperCommand, LatestReader, LoopConfig,
     LoopReport, MonotonicClock, RgbdCamera, Tick, latest,
 };
+use tonav_policy::thumbnail::{THUMBNAIL_LEN, rgbd_thumbnail};
 
 /// Joints of the arms teleoperated here (the Piper's six).
 pub const JOINTS: usize = PIPER_ARM_JOINTS;
@@ -505,13 +506,27 @@ fn record_frame<C: RgbdCamera>(
     let pack = |q: &JointVector<JOINTS>, g: f64| -> Vec<f32> {
         q.iter().map(|x| *x as f32).chain([g as f32]).collect()
     };
-    let image = match rec.camera.as_mut() {
+    let thumbnail = rec.writer.info().features.contains_key(ENVIRONMENT_STATE);
+    let (image, environment_state) = match rec.camera.as_mut() {
         Some(cam) => {
             let frame = cam.capture().map_err(|e| TeleopError::Camera(e.kind()))?;
             let (w, h) = frame.intrinsics.size();
-            Some(RgbFrame::new(w, h, frame.color.data().to_vec())?)
+            let image = RgbFrame::new(w, h, frame.color.data().to_vec())?;
+            let env = if thumbnail {
+                let mut t = [0.0; THUMBNAIL_LEN];
+                rgbd_thumbnail(&frame.color, &frame.depth, &mut t).map_err(|e| {
+                    TeleopError::InvalidConfig {
+                        what: "--thumbnail",
+                        why: e.to_string(),
+                    }
+                })?;
+                Some(t.to_vec())
+            } else {
+                None
+            };
+            (Some(image), env)
         }
-        None => None,
+        None => (None, None),
     };
     let mut f = Frame::new(
         frame_index as f64 / f64::from(fps),
@@ -520,6 +535,7 @@ fn record_frame<C: RgbdCamera>(
         pack(&s.master_qd_rad_s, s.master_gripper_m_s),
     );
     f.image = image;
+    f.environment_state = environment_state;
     rec.writer.add_frame(f)?;
     Ok(())
 }

@@ -16,7 +16,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use tonav_core::{JointVector, TimeDelta, Timestamp};
-use tonav_dataset::{DatasetSpec, DatasetWriter};
+use tonav_dataset::{DatasetSpec, DatasetWriter, ENVIRONMENT_STATE};
 use tonav_hw::piper::{PiperArm, PiperConfig, VirtualPiper, VirtualPiperConfig};
 use tonav_hw::{Arm, Error as _, Gripper, GripperCommand, Tick};
 use tonav_sim::expert::{EpisodeParams, ExpertPlanner, RandomizationRanges, randomize};
@@ -422,6 +422,9 @@ pub struct TeleopCommand {
     pub record: Option<PathBuf>,
     /// Teleoperate position-only (kd = 0) instead of coupled.
     pub position_only: bool,
+    /// Also record `observation.environment_state`: the camera's RGB-D thumbnail
+    /// (`tonav_policy::thumbnail`), for policies trained without the image.
+    pub thumbnail: bool,
     /// Episodes to record per task (with `record`; [`run_randomized_command_with`]
     /// runs them without it too).
     pub episodes: usize,
@@ -543,6 +546,9 @@ fn prepare<'a>(
                     .map(|c| tonav_hw::RgbdCamera::intrinsics(&c).size())
                     .map_err(sim_err)?;
                 let mut spec = DatasetSpec::piper_arm(config.record_rate_hz, Some((w, h)));
+                if cmd.thumbnail {
+                    spec.environment_state = Some(tonav_policy::thumbnail::thumbnail_names());
+                }
                 spec.extra.insert(
                     TASK_KEY.to_owned(),
                     crate::mission::sim::task_name(scenario.task.kind).into(),
@@ -698,6 +704,18 @@ pub fn open_recording(
         return Ok(DatasetWriter::create(root, spec)?);
     }
     let writer = DatasetWriter::open(root)?;
+    let has = writer.info().features.contains_key(ENVIRONMENT_STATE);
+    if has != spec.environment_state.is_some() {
+        return Err(TeleopError::InvalidConfig {
+            what: "--thumbnail",
+            why: format!(
+                "{} was recorded {} the thumbnail (observation.environment_state); record                  {} into another directory",
+                root.display(),
+                if has { "with" } else { "without" },
+                if has { "without it" } else { "with it" },
+            ),
+        });
+    }
     match writer.info().extra.get(TELEOP_MODE_KEY).map(|v| v.as_str()) {
         Some(Some(m)) if m == mode => {}
         Some(found) => {

@@ -70,7 +70,7 @@ pub use writer::{DatasetSpec, DatasetWriter, EpisodeSummary, Frame};
 
 use std::path::PathBuf;
 
-pub use tonav_policy::features::{ACTION, ACTION_VELOCITY, STATE};
+pub use tonav_policy::features::{ACTION, ACTION_VELOCITY, ENVIRONMENT_STATE, STATE};
 
 /// What went wrong reading or writing a dataset. Every variant names the file.
 #[derive(Debug, thiserror::Error)]

@@ -12,7 +12,9 @@ use super::info::{
 use super::reader::{Dataset, EpisodeMeta, FeatureValue};
 use super::stats::{FeatureStats, StatsAccumulator};
 use super::table::{Column, replace_file, write_table};
-use super::{ACTION, ACTION_VELOCITY, DatasetError, EncodedImage, RgbFrame, STATE};
+use super::{
+    ACTION, ACTION_VELOCITY, DatasetError, ENVIRONMENT_STATE, EncodedImage, RgbFrame, STATE,
+};
 
 /// What a new dataset records.
 #[derive(Clone, Debug, PartialEq)]
@@ -26,6 +28,10 @@ pub struct DatasetSpec {
     /// The camera feature's name and size `(key, width, height)`, px; `None` records no
     /// images.
     pub camera: Option<(String, u32, u32)>,
+    /// The names of the `observation.environment_state` vector's entries (float32), or
+    /// `None` to record none (the default). tonav records the camera's RGB-D thumbnail
+    /// there (`tonav_policy::thumbnail`).
+    pub environment_state: Option<Vec<String>>,
     /// Further keys of `meta/info.json` (kept as they are, LeRobot ignores them), e.g.
     /// how the demonstrations were recorded. Default none.
     pub extra: BTreeMap<String, serde_json::Value>,
@@ -43,6 +49,7 @@ impl DatasetSpec {
             robot_type: "piper".to_owned(),
             joint_names,
             camera: camera.map(|(w, h)| ("observation.images.front".to_owned(), w, h)),
+            environment_state: None,
             extra: BTreeMap::new(),
         }
     }
@@ -57,6 +64,12 @@ impl DatasetSpec {
         }
         if let Some((key, w, h)) = &self.camera {
             features.insert(key.clone(), FeatureSpec::image(*w, *h));
+        }
+        if let Some(names) = &self.environment_state {
+            features.insert(
+                ENVIRONMENT_STATE.to_owned(),
+                FeatureSpec::vector("float32", names),
+            );
         }
         features.insert("timestamp".to_owned(), FeatureSpec::scalar("float32"));
         for key in ["frame_index", "episode_index", "index", "task_index"] {
@@ -94,6 +107,8 @@ pub struct Frame {
     pub action_velocity: Vec<f32>,
     /// The camera image, if the dataset has a camera.
     pub image: Option<RgbFrame>,
+    /// `observation.environment_state`, if the dataset has one.
+    pub environment_state: Option<Vec<f32>>,
 }
 
 impl Frame {
@@ -111,6 +126,7 @@ impl Frame {
             action,
             action_velocity,
             image: None,
+            environment_state: None,
         }
     }
 
@@ -143,6 +159,7 @@ struct EpisodeBuffer {
     state: Vec<f32>,
     action: Vec<f32>,
     velocity: Vec<f32>,
+    environment_state: Vec<f32>,
     images: Vec<EncodedImage>,
     stats: BTreeMap<String, StatsAccumulator>,
 }
@@ -337,6 +354,7 @@ impl DatasetWriter {
     /// image.
     pub fn add_frame(&mut self, frame: Frame) -> Result<(), DatasetError> {
         let dims = self.info.features.get(STATE).map_or(0, |f| f.shape[0]);
+        let env_dims = self.environment_state_dims();
         let camera = self.camera();
         let Some(buf) = self.current.as_mut() else {
             return Err(DatasetError::InvalidInput {
@@ -360,6 +378,22 @@ impl DatasetWriter {
                 return Err(DatasetError::InvalidInput {
                     field,
                     what: format!("needs {dims} finite entries, got {v:?}"),
+                });
+            }
+        }
+        match (env_dims, &frame.environment_state) {
+            (None, None) => {}
+            (Some(n), Some(v)) if v.len() == n && v.iter().all(|x| x.is_finite()) => {}
+            (Some(n), v) => {
+                return Err(DatasetError::InvalidInput {
+                    field: "environment_state",
+                    what: format!("needs {n} finite entries, got {v:?}"),
+                });
+            }
+            (None, Some(_)) => {
+                return Err(DatasetError::InvalidInput {
+                    field: "environment_state",
+                    what: "the dataset has no environment state".to_owned(),
                 });
             }
         }
@@ -399,12 +433,27 @@ impl DatasetWriter {
             let wide: Vec<f64> = v.iter().map(|x| f64::from(*x)).collect();
             buf.stats.entry(key.to_owned()).or_default().push(&wide);
         }
+        if let Some(v) = &frame.environment_state {
+            let wide: Vec<f64> = v.iter().map(|x| f64::from(*x)).collect();
+            buf.stats
+                .entry(ENVIRONMENT_STATE.to_owned())
+                .or_default()
+                .push(&wide);
+            buf.environment_state.extend_from_slice(v);
+        }
         buf.last_timestamp_s = Some(t);
         buf.timestamps.push(t as f32);
         buf.state.extend_from_slice(&frame.state);
         buf.action.extend_from_slice(&frame.action);
         buf.velocity.extend_from_slice(&frame.action_velocity);
         Ok(())
+    }
+
+    fn environment_state_dims(&self) -> Option<usize> {
+        self.info
+            .features
+            .get(ENVIRONMENT_STATE)
+            .and_then(|f| f.shape.first().copied())
     }
 
     fn camera(&self) -> Option<(String, u32, u32)> {
@@ -477,6 +526,15 @@ impl DatasetWriter {
                 },
             ),
         ];
+        if let Some(width) = self.environment_state_dims() {
+            columns.push((
+                ENVIRONMENT_STATE,
+                Column::F32List {
+                    width,
+                    values: buf.environment_state,
+                },
+            ));
+        }
         let camera = self.camera();
         if let Some((key, _, _)) = &camera {
             columns.push((key.as_str(), Column::Image(buf.images)));

@@ -361,3 +361,50 @@ fn write_sample_for_the_lerobot_check() {
         w.finish_episode().unwrap();
     }
 }
+
+#[test]
+fn an_environment_state_is_recorded_read_back_and_has_statistics() {
+    let dir = temp_dir("environment-state");
+    let mut spec = DatasetSpec::piper_arm(30, None);
+    spec.environment_state = Some(vec!["a".into(), "b".into(), "c".into()]);
+    let mut w = DatasetWriter::create(&dir, spec).unwrap();
+    w.start_episode("close the drawer").unwrap();
+    let env = |k: usize| vec![k as f32, 2.0, -(k as f32)];
+    for k in 0..4 {
+        let mut f = frame(k, 0.0, false);
+        f.environment_state = Some(env(k));
+        w.add_frame(f).unwrap();
+    }
+    // Missing, of the wrong length or not finite: refused, naming the field.
+    for bad in [None, Some(vec![1.0, 2.0]), Some(vec![1.0, f32::NAN, 0.0])] {
+        let mut f = frame(9, 0.0, false);
+        f.environment_state = bad;
+        assert!(matches!(
+            w.add_frame(f),
+            Err(DatasetError::InvalidInput {
+                field: "environment_state",
+                ..
+            })
+        ));
+    }
+    w.finish_episode().unwrap();
+    let d = Dataset::open(&dir).unwrap();
+    let key = tonav_dataset::ENVIRONMENT_STATE;
+    assert_eq!(d.info().features[key].shape, vec![3]);
+    let ep = d.read_episode(0).unwrap();
+    for (k, f) in ep.frames.iter().enumerate() {
+        let want: Vec<f64> = env(k).iter().map(|x| f64::from(*x)).collect();
+        assert_eq!(f.vector(key).unwrap(), want.as_slice());
+    }
+    let s = &d.stats()[key];
+    assert_eq!(s.mean, vec![1.5, 2.0, -1.5]);
+    // A dataset without one refuses a frame that has one.
+    let dir2 = temp_dir("no-environment-state");
+    let mut w = DatasetWriter::create(&dir2, DatasetSpec::piper_arm(30, None)).unwrap();
+    w.start_episode("t").unwrap();
+    let mut f = frame(0, 0.0, false);
+    f.environment_state = Some(env(0));
+    assert!(w.add_frame(f).is_err());
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&dir2);
+}

@@ -90,6 +90,7 @@ fn bench(c: &mut Criterion) {
     let images = [img.as_slice()];
     let obs = Observation {
         state: &state,
+        env_state: &[],
         images: &images,
     };
     let load = || {

@@ -61,6 +61,7 @@ fn parse_args() -> Result<Args, String> {
 /// A reference observation and its expected chunk.
 struct Reference {
     state: Vec<f32>,
+    env_state: Vec<f32>,
     images: Vec<Vec<f32>>,
     positions: Vec<f32>,
     velocities: Option<Vec<f32>>,
@@ -93,6 +94,10 @@ fn read_reference(path: &PathBuf, policy: &ActPolicy) -> Result<Reference, Strin
         .collect::<Result<Vec<_>, _>>()?;
     Ok(Reference {
         state: floats(&v["state"], "state")?,
+        env_state: match &v["env_state"] {
+            Value::Null => Vec::new(),
+            other => floats(other, "env_state")?,
+        },
         images,
         positions: floats(&v["positions"], "positions")?,
         velocities: match &v["velocities"] {
@@ -141,7 +146,7 @@ fn run(args: &Args) -> Result<(), String> {
         .map_err(|e| format!("cannot load {}: {e}", args.dir.display()))?;
     let cfg = policy.config().clone();
     println!(
-        "loaded in {:.2} s: state {}, action {}, chunk {}, cameras {:?}, velocities: {:?}, other outputs {:?}, {:.2} GFLOP/forward",
+        "loaded in {:.2} s: state {}, action {}, chunk {}, cameras {:?}, environment state {:?}, velocities: {:?}, other outputs {:?}, {:.2} GFLOP/forward",
         start.elapsed().as_secs_f64(),
         cfg.state_dim,
         cfg.action_dim,
@@ -150,6 +155,7 @@ fn run(args: &Args) -> Result<(), String> {
             .iter()
             .map(|c| format!("{} {}x{}", c.key, c.height, c.width))
             .collect::<Vec<_>>(),
+        cfg.env_state_dim,
         policy.velocity_source(),
         cfg.extra_outputs,
         policy.flops_per_forward() as f64 * 1e-9,
@@ -159,10 +165,11 @@ fn run(args: &Args) -> Result<(), String> {
         .as_ref()
         .map(|path| read_reference(path, &policy))
         .transpose()?;
-    let (state, images) = match &reference {
-        Some(r) => (r.state.clone(), r.images.clone()),
+    let (state, env_state, images) = match &reference {
+        Some(r) => (r.state.clone(), r.env_state.clone(), r.images.clone()),
         None => (
             vec![0.0_f32; cfg.state_dim],
+            vec![0.5_f32; cfg.env_state_dim.unwrap_or(0)],
             cfg.cameras
                 .iter()
                 .map(|c| vec![0.5; 3 * c.height * c.width])
@@ -175,6 +182,7 @@ fn run(args: &Args) -> Result<(), String> {
     let out = policy
         .predict(&Observation {
             state: &state,
+            env_state: &env_state,
             images: &refs,
         })
         .map_err(|e| format!("forward failed: {e}"))?;

@@ -8,3 +8,7 @@ pub const ACTION: &str = "action";
 /// The master's velocity reference (rad/s), the velocity head's label and output, and
 /// the prefix of its normaliser statistics in a checkpoint.
 pub const ACTION_VELOCITY: &str = "action.velocity";
+/// A vector of the robot's surroundings (LeRobot's `observation.environment_state`, ACT's
+/// environment-state token); tonav records the camera's RGB-D thumbnail there
+/// ([`crate::thumbnail`]).
+pub const ENVIRONMENT_STATE: &str = "observation.environment_state";

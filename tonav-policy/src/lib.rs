@@ -9,5 +9,7 @@ pub mod features;
 
 pub mod losses;
 
+pub mod thumbnail;
+
 #[cfg(feature = "act")]
 pub mod act;

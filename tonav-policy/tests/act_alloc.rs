@@ -33,6 +33,7 @@ fn allocations(
     let images: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();
     let obs = Observation {
         state: &state,
+        env_state: &[],
         images: &images,
     };
     policy.predict(&obs).unwrap();

@@ -68,6 +68,7 @@ fn load_and_run(dir: &Path) {
     let refs: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();
     let _ = policy.predict(&Observation {
         state: &state,
+        env_state: &[],
         images: &refs,
     });
 }

@@ -64,6 +64,7 @@ fn predict_reference<'a>(policy: &'a mut ActPolicy, r: &serde_json::Value) -> Ch
     policy
         .predict(&Observation {
             state: &state,
+            env_state: &[],
             images: &[&img],
         })
         .unwrap()
@@ -445,6 +446,7 @@ fn wrong_observation_sizes_are_errors() {
         policy
             .predict(&Observation {
                 state: &[0.0; 5],
+                env_state: &[],
                 images: &[&img]
             })
             .unwrap_err(),
@@ -458,6 +460,7 @@ fn wrong_observation_sizes_are_errors() {
         policy
             .predict(&Observation {
                 state: &[0.0; 6],
+                env_state: &[],
                 images: &[&img[..10]]
             })
             .unwrap_err(),
@@ -497,6 +500,7 @@ fn full_size_checkpoint_matches_lerobot_within_1e4() {
             let out = policy
                 .predict(&Observation {
                     state: &state,
+                    env_state: &[],
                     images: &[&img],
                 })
                 .unwrap();
@@ -542,6 +546,7 @@ fn two_cameras_match_lerobot_camera_after_camera() {
         let out = policy
             .predict(&Observation {
                 state: &state,
+                env_state: &[],
                 images: &images,
             })
             .unwrap();
@@ -615,6 +620,7 @@ fn cameras_follow_the_config_file_order_not_the_names() {
     let out = policy
         .predict(&Observation {
             state: &state,
+            env_state: &[],
             images: &[wrist, front],
         })
         .unwrap();
@@ -625,6 +631,7 @@ fn cameras_follow_the_config_file_order_not_the_names() {
     let out = policy
         .predict(&Observation {
             state: &state,
+            env_state: &[],
             images: &[front, wrist],
         })
         .unwrap();
@@ -664,6 +671,7 @@ fn prenorm_gelu_checkpoint_matches_lerobot_within_1e4() {
     let images: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();
     let obs = Observation {
         state: &state,
+        env_state: &[],
         images: &images,
     };
     for kernel in available_kernels() {
@@ -704,6 +712,7 @@ fn full_size_prenorm_gelu_gives_one_chunk_on_every_configuration() {
     let (state, img) = observation(&r);
     let obs = Observation {
         state: &state,
+        env_state: &[],
         images: &[&img],
     };
     let mut chunks = Vec::new();
@@ -757,6 +766,7 @@ fn packed_and_row_major_weights_give_the_same_chunk() {
     let (state, img) = observation(&r);
     let obs = Observation {
         state: &state,
+        env_state: &[],
         images: &[&img],
     };
     let mut chunks = Vec::new();
@@ -864,6 +874,7 @@ fn bf16_weights_match_lerobot_within_2e2() {
         let images: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();
         let obs = Observation {
             state: &state,
+            env_state: &[],
             images: &images,
         };
         for kernel in packed_kernels() {
@@ -929,4 +940,58 @@ fn bf16_weights_with_faer_are_refused_at_load() {
         eprintln!("{e}");
     }
     std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn an_environment_state_input_is_read_with_or_without_a_camera() {
+    use tonav_policy::act::{ActConfig, NormMode};
+    let text = std::fs::read_to_string(format!("{FIXTURE}/config.json")).unwrap();
+    let base: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let parse = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut v = base.clone();
+        edit(&mut v);
+        ActConfig::from_json(&v.to_string())
+    };
+    let env = serde_json::json!({"type": "ENV", "shape": [768]});
+    let c = parse(&|v| {
+        v["input_features"]["observation.environment_state"] = env.clone();
+        v["normalization_mapping"]["ENV"] = "MEAN_STD".into();
+    })
+    .unwrap();
+    assert_eq!((c.env_state_dim, c.cameras.len()), (Some(768), 1));
+    assert_eq!(c.norm_env, NormMode::MeanStd);
+    // Without a camera: the environment state alone (LeRobot's ACT takes either).
+    let c = parse(&|v| {
+        let inputs = v["input_features"].as_object_mut().unwrap();
+        inputs.retain(|k, _| !k.starts_with("observation.images"));
+        inputs.insert("observation.environment_state".into(), env.clone());
+    })
+    .unwrap();
+    assert_eq!((c.env_state_dim, c.cameras.len()), (Some(768), 0));
+    assert_eq!(c.norm_env, NormMode::Identity);
+    // Neither: refused, naming the camera.
+    assert!(matches!(
+        parse(&|v| {
+            let inputs = v["input_features"].as_object_mut().unwrap();
+            inputs.retain(|k, _| !k.starts_with("observation.images"));
+        }),
+        Err(ActError::ConfigMissing {
+            key: "input_features.observation.images.*"
+        })
+    ));
+    // An ENV feature under another key, or of another shape, is refused by key.
+    for (key, feature) in [
+        ("observation.environment", env.clone()),
+        (
+            "observation.environment_state",
+            serde_json::json!({"type": "ENV", "shape": [4, 4]}),
+        ),
+    ] {
+        match parse(&|v| v["input_features"][key] = feature.clone()) {
+            Err(ActError::ConfigValue { key: k, .. }) => {
+                assert_eq!(k, format!("input_features.{key}"))
+            }
+            other => panic!("{key}: {other:?}"),
+        }
+    }
 }

@@ -7,12 +7,13 @@ CHECKPOINT_DIR is a ``pretrained_model/`` directory (``act_velocity``, or plain 
 Loads it offline (``pretrained_backbone_weights`` forced to None, so torchvision downloads
 nothing; the saved weights replace the backbone anyway), builds a deterministic observation
 from a seeded numpy RNG (state: ``state_dim`` values in [-1, 1] rad; each camera: a
-[3, H, W] float32 image in [0, 1]), runs the saved preprocessor -> the model in eval mode
+[3, H, W] float32 image in [0, 1]; an environment state: ``env_dim`` values in [0, 1]),
+runs the saved preprocessor -> the model in eval mode
 (zero latent) -> the saved postprocessor for positions, and unnormalises velocities with
 the ``action.velocity`` stats of ``policy_postprocessor_step_0_unnormalizer_processor``
 under the ACTION normalisation mode. Writes::
 
-    {"state": [..], "images": {"<camera key>": [flat CHW floats]},
+    {"state": [..], "env_state": [..] | null, "images": {"<camera key>": [flat CHW floats]},
      "positions": [[chunk][action_dim]], "velocities": [[chunk][action_dim]] | null,
      "velocity_source": "head" | "finite_difference"}
 
@@ -49,20 +50,25 @@ def load(checkpoint: Path):
     return config, policy, pre, post
 
 
-def observation(config, seed: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def observation(config, seed: int) -> tuple[np.ndarray, np.ndarray | None, dict[str, np.ndarray]]:
     rng = np.random.default_rng(seed)
     state_dim = config.robot_state_feature.shape[0]
     state = rng.uniform(-1.0, 1.0, state_dim).astype(np.float32)
+    env = None
+    if config.env_state_feature is not None:
+        env = rng.random(config.env_state_feature.shape[0], dtype=np.float32)
     images = {}
     for key, ft in config.image_features.items():
         images[key] = rng.random(tuple(ft.shape), dtype=np.float32)
-    return state, images
+    return state, env, images
 
 
 def reference(checkpoint: Path, seed: int = 0) -> dict:
     config, policy, pre, post = load(checkpoint)
-    state, images = observation(config, seed)
+    state, env, images = observation(config, seed)
     batch = {"observation.state": torch.from_numpy(state.copy())}
+    if env is not None:
+        batch["observation.environment_state"] = torch.from_numpy(env.copy())
     batch.update({k: torch.from_numpy(v.copy()) for k, v in images.items()})
     batch = pre(batch)
     with torch.no_grad():
@@ -87,6 +93,7 @@ def reference(checkpoint: Path, seed: int = 0) -> dict:
         "checkpoint": str(checkpoint),
         "seed": seed,
         "state": [float(x) for x in state],
+        "env_state": None if env is None else [float(x) for x in env],
         "images": {k: [float(x) for x in v.ravel()] for k, v in images.items()},
         "positions": rows(positions),
         "velocities": None if velocities is None else rows(velocities),

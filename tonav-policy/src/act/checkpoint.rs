@@ -8,7 +8,7 @@ use serde::de::{Deserialize, Deserializer, IgnoredAny, MapAccess, Visitor};
 use serde_json::Value;
 
 use super::ActError;
-use crate::features::{ACTION, ACTION_VELOCITY, STATE};
+use crate::features::{ACTION, ACTION_VELOCITY, ENVIRONMENT_STATE, STATE};
 
 /// The policy type the tonav LeRobot plugin (`python/lerobot_policy_act_velocity`)
 /// registers: LeRobot's ACT plus a velocity head.
@@ -106,8 +106,13 @@ pub struct ActConfig {
     pub state_dim: usize,
     /// `action` dimension.
     pub action_dim: usize,
+    /// `observation.environment_state` dimension, where the checkpoint has that input
+    /// (ACT's environment-state token, between the state's and the images' tokens).
+    pub env_state_dim: Option<usize>,
     /// Cameras in LeRobot's order: the key order of `input_features` in `config.json`
-    /// (the order [`Observation::images`](super::Observation::images) follows).
+    /// (the order [`Observation::images`](super::Observation::images) follows). Empty
+    /// only where the checkpoint has an environment state (LeRobot's ACT needs one or
+    /// the other).
     pub cameras: Vec<CameraFeature>,
     /// Predicted steps per chunk.
     pub chunk_size: usize,
@@ -134,8 +139,11 @@ pub struct ActConfig {
     /// plugin), `None` for a plain `act` checkpoint, whose velocity head, if any, is
     /// recognised by its tensors.
     pub velocity_head: Option<bool>,
-    /// Normalisation of VISUAL, STATE and ACTION features.
+    /// Normalisation of VISUAL, STATE, ENV and ACTION features.
     pub norm_visual: NormMode,
+    /// See `norm_visual` (LeRobot's ACT leaves ENV out of its default mapping: then
+    /// [`NormMode::Identity`]).
+    pub norm_env: NormMode,
     /// See `norm_visual`.
     pub norm_state: NormMode,
     /// See `norm_visual`.
@@ -284,8 +292,8 @@ impl ActConfig {
     /// [`ActError::ConfigMissing`] / [`ActError::ConfigValue`] naming the key of a missing
     /// or unsupported value (type other than `act` / `act_velocity`, a non-boolean
     /// `pre_norm`, an activation other than `relu` and `gelu`, a backbone other than
-    /// resnet18, dilation, environment-state input, cameras of different sizes, no
-    /// camera, an output feature that is not ACTION-typed, …).
+    /// resnet18, dilation, cameras of different sizes, neither a
+    /// camera nor an environment state, an output feature that is not ACTION-typed, …).
     pub fn from_json(text: &str) -> Result<Self, ActError> {
         Self::parse(text).map(|(config, _)| config)
     }
@@ -337,6 +345,7 @@ impl ActConfig {
             message: e.to_string(),
         })?;
         let mut state_dim = None;
+        let mut env_state_dim = None;
         let mut cameras = Vec::new();
         for (key, feature) in order.0.iter().filter_map(|k| inputs.get_key_value(k)) {
             let kind = feature.get("type").and_then(Value::as_str).unwrap_or("");
@@ -344,6 +353,9 @@ impl ActConfig {
             match (kind, shape.as_slice()) {
                 ("STATE", [n]) if key == STATE && (1..=MAX_CONFIG_SIZE).contains(n) => {
                     state_dim = Some(*n);
+                }
+                ("ENV", [n]) if key == ENVIRONMENT_STATE && (1..=MAX_CONFIG_SIZE).contains(n) => {
+                    env_state_dim = Some(*n);
                 }
                 ("VISUAL", [3, h, w])
                     if (1..=MAX_IMAGE_SIDE_PX).contains(h)
@@ -372,12 +384,15 @@ impl ActConfig {
                 value: format!("{} cameras (at most {MAX_CAMERAS})", cameras.len()),
             });
         }
-        let first = cameras.first().ok_or(ActError::ConfigMissing {
-            key: "input_features.observation.images.*",
-        })?;
-        if let Some(c) = cameras
-            .iter()
-            .find(|c| (c.height, c.width) != (first.height, first.width))
+        if cameras.is_empty() && env_state_dim.is_none() {
+            return Err(ActError::ConfigMissing {
+                key: "input_features.observation.images.*",
+            });
+        }
+        if let Some(first) = cameras.first()
+            && let Some(c) = cameras
+                .iter()
+                .find(|c| (c.height, c.width) != (first.height, first.width))
         {
             return Err(ActError::ConfigValue {
                 key: format!("input_features.{}.shape", c.key),
@@ -426,6 +441,7 @@ impl ActConfig {
         let config = Self {
             state_dim,
             action_dim,
+            env_state_dim,
             cameras,
             extra_outputs,
             velocity_head,
@@ -438,6 +454,7 @@ impl ActConfig {
             latent_dim: usize_field(&v, "latent_dim")?,
             norm_visual: norm_mode("normalization_mapping.VISUAL".into(), norm.get("VISUAL"))?,
             norm_state: norm_mode("normalization_mapping.STATE".into(), norm.get("STATE"))?,
+            norm_env: norm_mode("normalization_mapping.ENV".into(), norm.get("ENV"))?,
             norm_action: norm_mode("normalization_mapping.ACTION".into(), norm.get("ACTION"))?,
         };
         if !config.dim_model.is_multiple_of(config.n_heads) || !config.dim_model.is_multiple_of(2) {

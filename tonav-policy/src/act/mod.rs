@@ -53,7 +53,7 @@ mod winograd;
 
 use std::path::{Path, PathBuf};
 
-use crate::features::{ACTION, ACTION_VELOCITY, STATE};
+use crate::features::{ACTION, ACTION_VELOCITY, ENVIRONMENT_STATE, STATE};
 pub use checkpoint::{
     ACT_VELOCITY_TYPE, ActConfig, CameraFeature, MAX_CAMERAS, MAX_CONFIG_SIZE, MAX_IMAGE_SIDE_PX,
     NormMode,
@@ -302,6 +302,9 @@ impl Affine {
 pub struct Observation<'a> {
     /// `observation.state`, raw units (rad, m), `[state_dim]`.
     pub state: &'a [f32],
+    /// `observation.environment_state`, raw units, `[env_state_dim]`
+    /// ([`ActConfig::env_state_dim`]); empty for a checkpoint without one.
+    pub env_state: &'a [f32],
     /// One image per camera in [`ActConfig::cameras`] order, CHW, values in [0, 1]
     /// (8-bit pixels / 255), `[3 * height * width]`.
     pub images: &'a [&'a [f32]],
@@ -375,6 +378,8 @@ pub struct ActPolicy {
     velocity_bias: Vec<f32>,
     step_s: f32,
     state_buf: Vec<f32>,
+    env_norm: Option<Affine>,
+    env_buf: Vec<f32>,
     image_bufs: Vec<Vec<f32>>,
     positions: Vec<f32>,
     velocities: Vec<f32>,
@@ -606,6 +611,10 @@ impl ActPolicy {
             limit,
         )?;
         let state_norm = Affine::new(config.norm_state, &mut pre, STATE, &[config.state_dim])?;
+        let env_norm = config
+            .env_state_dim
+            .map(|n| Affine::new(config.norm_env, &mut pre, ENVIRONMENT_STATE, &[n]))
+            .transpose()?;
         let image_norm = config
             .cameras
             .iter()
@@ -635,6 +644,8 @@ impl ActPolicy {
             .collect();
         let mut policy = Self {
             state_buf: vec![0.0; config.state_dim],
+            env_buf: vec![0.0; config.env_state_dim.unwrap_or(0)],
+            env_norm,
             image_bufs,
             positions: vec![0.0; config.chunk_size * config.action_dim],
             velocities: vec![0.0; config.chunk_size * config.action_dim],
@@ -661,6 +672,7 @@ impl ActPolicy {
     /// allocate nothing.
     fn warm_up(&mut self) -> Result<(), ActError> {
         let state = vec![0.0; self.config.state_dim];
+        let env_state = self.env_buf.clone();
         let images: Vec<Vec<f32>> = self.image_bufs.clone();
         let refs: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();
         let passes: &[SecondHalf] = if self.net.threads() > 1 {
@@ -674,6 +686,7 @@ impl ActPolicy {
             result = self
                 .predict(&Observation {
                     state: &state,
+                    env_state: &env_state,
                     images: &refs,
                 })
                 .map(|_| ());
@@ -753,6 +766,13 @@ impl ActPolicy {
                 actual: obs.state.len(),
             });
         }
+        if obs.env_state.len() != self.env_buf.len() {
+            return Err(ActError::Observation {
+                what: ENVIRONMENT_STATE.into(),
+                expected: self.env_buf.len(),
+                actual: obs.env_state.len(),
+            });
+        }
         if obs.images.len() != cfg.cameras.len() {
             return Err(ActError::Observation {
                 what: "images".into(),
@@ -792,13 +812,24 @@ impl ActPolicy {
         {
             *d = (x - o) * s;
         }
+        if let Some(norm) = &self.env_norm {
+            for ((d, x), (o, s)) in self
+                .env_buf
+                .iter_mut()
+                .zip(obs.env_state)
+                .zip(norm.offset.iter().zip(&norm.scale))
+            {
+                *d = (x - o) * s;
+            }
+        }
         // The config admits at most MAX_CAMERAS cameras.
         let mut images: [&[f32]; MAX_CAMERAS] = [&[]; MAX_CAMERAS];
         let n_cam = self.image_bufs.len();
         for (slot, buf) in images.iter_mut().zip(&self.image_bufs) {
             *slot = buf;
         }
-        self.net.forward(&self.state_buf, &images[..n_cam]);
+        self.net
+            .forward(&self.state_buf, &self.env_buf, &images[..n_cam]);
         let a = cfg.action_dim;
         for (i, (p, n)) in self.positions.iter_mut().zip(&self.net.actions).enumerate() {
             *p = n * self.action_gain[i % a] + self.action_bias[i % a];

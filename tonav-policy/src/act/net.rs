@@ -818,10 +818,14 @@ struct Scratch {
 pub(crate) struct Network {
     cfg: ActConfig,
     team: Team,
-    backbone: Backbone,
-    img_proj: Linear,
+    /// The cameras' ResNet-18 and its projection to tokens; `None` without cameras.
+    vision: Option<(Backbone, Linear)>,
     latent_token: Vec<f32>,
     state_proj: Linear,
+    /// The environment state's token projection, where the checkpoint has one.
+    env_proj: Option<Linear>,
+    /// Tokens before the images': latent, state and, with an environment state, its.
+    n_1d: usize,
     encoder: Vec<EncoderLayer>,
     /// Pre-norm: the final encoder LayerNorm (`model.encoder.norm`; LeRobot's post-norm
     /// encoder has none).
@@ -859,13 +863,19 @@ impl Network {
         pack: Pack,
     ) -> Result<Self, ActError> {
         let (d, ff, a) = (cfg.dim_model, cfg.dim_feedforward, cfg.action_dim);
-        let cam = &cfg.cameras[0];
-        let backbone = Backbone::load(t, (cam.height, cam.width), pack)?;
-        let (fh, fw) = backbone.feature_hw(cam.height, cam.width);
-        let (tokens, chunk) = (2 + fh * fw * cfg.cameras.len(), cfg.chunk_size);
-        let proj_w = t.take("model.encoder_img_feat_input_proj.weight", &[d, 512, 1, 1])?;
-        let proj_b = t.take("model.encoder_img_feat_input_proj.bias", &[d])?;
-        let img_proj = Linear::new(&proj_w, proj_b, (d, 512), fh * fw, pack);
+        let (vision, (fh, fw)) = match cfg.cameras.first() {
+            Some(cam) => {
+                let backbone = Backbone::load(t, (cam.height, cam.width), pack)?;
+                let (fh, fw) = backbone.feature_hw(cam.height, cam.width);
+                let proj_w = t.take("model.encoder_img_feat_input_proj.weight", &[d, 512, 1, 1])?;
+                let proj_b = t.take("model.encoder_img_feat_input_proj.bias", &[d])?;
+                let img_proj = Linear::new(&proj_w, proj_b, (d, 512), fh * fw, pack);
+                (Some((backbone, img_proj)), (fh, fw))
+            }
+            None => (None, (0, 0)),
+        };
+        let n_1d = 2 + usize::from(cfg.env_state_dim.is_some());
+        let (tokens, chunk) = (n_1d + fh * fw * cfg.cameras.len(), cfg.chunk_size);
         // Latent input is zeros at inference: its token is the projection's bias.
         let latent_in = (d, cfg.latent_dim);
         let latent = Linear::load(
@@ -878,8 +888,12 @@ impl Network {
         let state_in = (d, cfg.state_dim);
         let state_proj =
             Linear::load(t, "model.encoder_robot_state_input_proj", state_in, 1, pack)?;
-        let pos_1d = t.take("model.encoder_1d_feature_pos_embed.weight", &[2, d])?;
-        let pos = encoder_pos(&pos_1d, cfg.cameras.len(), (fh, fw), d);
+        let env_proj = cfg
+            .env_state_dim
+            .map(|n| Linear::load(t, "model.encoder_env_state_input_proj", (d, n), 1, pack))
+            .transpose()?;
+        let pos_1d = t.take("model.encoder_1d_feature_pos_embed.weight", &[n_1d, d])?;
+        let pos = encoder_pos(&pos_1d, n_1d, cfg.cameras.len(), (fh, fw), d);
         let query_pos = t.take("model.decoder_pos_embed.weight", &[chunk, d])?;
         let heads = (d, cfg.n_heads);
         let act = transformer.activation;
@@ -947,10 +961,11 @@ impl Network {
         Ok(Self {
             cfg: cfg.clone(),
             team: Team::new(threads).map_err(thread_error)?,
-            backbone,
-            img_proj,
+            vision,
             latent_token: latent.b,
             state_proj,
+            env_proj,
+            n_1d,
             encoder,
             encoder_norm,
             decoder,
@@ -992,35 +1007,26 @@ impl Network {
 
     /// Feature-map size of one camera.
     fn feature_hw(&self) -> (usize, usize) {
-        let cam = &self.cfg.cameras[0];
-        self.backbone.feature_hw(cam.height, cam.width)
+        match (&self.vision, self.cfg.cameras.first()) {
+            (Some((backbone, _)), Some(cam)) => backbone.feature_hw(cam.height, cam.width),
+            _ => (0, 0),
+        }
     }
 
     /// Multiply-adds × 2 of one forward.
     pub(crate) fn flops(&self) -> u64 {
-        let cam = &self.cfg.cameras[0];
         let mut total = 0_u64;
-        let conv = |c: &Conv, hw: (usize, usize)| {
-            let (oh, ow) = c.out_size(hw.0, hw.1);
-            (2 * oh * ow * c.k * c.k * c.cin * c.cout) as u64
-        };
-        let mut hw = (cam.height, cam.width);
-        let mut per_cam = conv(&self.backbone.stem, hw);
-        hw = self.backbone.stem.out_size(hw.0, hw.1);
-        hw = ((hw.0 + 2 - 3) / 2 + 1, (hw.1 + 2 - 3) / 2 + 1);
-        for b in &self.backbone.blocks {
-            per_cam += conv(&b.conv1, hw);
-            if let Some(dn) = &b.down {
-                per_cam += conv(dn, hw);
-            }
-            hw = b.conv1.out_size(hw.0, hw.1);
-            per_cam += conv(&b.conv2, hw);
-        }
         let (d, ff) = (self.cfg.dim_model as u64, self.cfg.dim_feedforward as u64);
-        let n_img = (hw.0 * hw.1) as u64;
-        per_cam += 2 * n_img * 512 * d;
-        total += per_cam * self.cfg.cameras.len() as u64;
-        let s = 2 + n_img * self.cfg.cameras.len() as u64;
+        let (fh, fw) = self.feature_hw();
+        let n_img = (fh * fw) as u64;
+        if let (Some((backbone, _)), Some(cam)) = (&self.vision, self.cfg.cameras.first()) {
+            total += backbone_flops(backbone, (cam.height, cam.width), n_img, d)
+                * self.cfg.cameras.len() as u64;
+        }
+        if let Some(n) = self.cfg.env_state_dim {
+            total += 2 * n as u64 * d;
+        }
+        let s = self.n_1d as u64 + n_img * self.cfg.cameras.len() as u64;
         let c = self.cfg.chunk_size as u64;
         let attn =
             |sq: u64, sk: u64| 2 * (sq * d * d + 2 * sk * d * d + sq * d * d) + 4 * sq * sk * d;
@@ -1031,25 +1037,31 @@ impl Network {
         total
     }
 
-    /// Runs the network on normalised inputs: `state` `[state_dim]`, each image CHW.
-    pub(crate) fn forward(&mut self, state: &[f32], images: &[&[f32]]) {
+    /// Runs the network on normalised inputs: `state` `[state_dim]`, `env`
+    /// `[env_state_dim]` (empty without one), each image CHW.
+    pub(crate) fn forward(&mut self, state: &[f32], env: &[f32], images: &[&[f32]]) {
         let d = self.cfg.dim_model;
         let (fh, fw) = self.feature_hw();
         let n_img = fh * fw;
-        let s_len = 2 + n_img * images.len();
+        let s_len = self.n_1d + n_img * images.len();
         self.memory.resize(s_len * d, 0.0);
         self.memory[..d].copy_from_slice(&self.latent_token);
         let team = &mut self.team;
         self.state_proj
             .run(team, state, 1, &mut self.scratch.a, false);
         self.memory[d..2 * d].copy_from_slice(&self.scratch.a[..d]);
+        if let Some(proj) = &self.env_proj {
+            proj.run(team, env, 1, &mut self.scratch.a, false);
+            self.memory[2 * d..3 * d].copy_from_slice(&self.scratch.a[..d]);
+        }
         for (cam, img) in images.iter().enumerate() {
             self.run_backbone(img);
             // feat_a now holds [fh * fw, 512] NHWC = the token rows.
-            let base = (2 + cam * n_img) * d;
+            let base = (self.n_1d + cam * n_img) * d;
             let tokens = &mut self.scratch.a;
-            self.img_proj
-                .run(&mut self.team, &self.feat_a, n_img, tokens, false);
+            if let Some((_, img_proj)) = &self.vision {
+                img_proj.run(&mut self.team, &self.feat_a, n_img, tokens, false);
+            }
             self.memory[base..base + n_img * d].copy_from_slice(&tokens[..n_img * d]);
         }
         let c = self.cfg.chunk_size;
@@ -1147,7 +1159,9 @@ impl Network {
 
     /// ResNet-18 on one CHW image; leaves the layer4 map (NHWC) in `feat_a`.
     fn run_backbone(&mut self, chw: &[f32]) {
-        let cam = &self.cfg.cameras[0];
+        let (Some((backbone, _)), Some(cam)) = (&self.vision, self.cfg.cameras.first()) else {
+            return;
+        };
         let (h, w) = (cam.height, cam.width);
         let team = &mut self.team;
         self.nhwc.resize(h * w * 3, 0.0);
@@ -1160,7 +1174,7 @@ impl Network {
             }
         });
         let s = &mut self.scratch;
-        let hw = self.backbone.stem.run(
+        let hw = backbone.stem.run(
             team,
             &self.nhwc,
             (h, w),
@@ -1192,7 +1206,7 @@ impl Network {
             }
         });
         let mut hw = (ph, pw);
-        for b in &self.backbone.blocks {
+        for b in &backbone.blocks {
             let mid = b.conv1.run(
                 team,
                 &self.feat_a,
@@ -1233,15 +1247,43 @@ impl Network {
     }
 }
 
-/// Positional embedding of the encoder tokens `[2 + cameras * h * w, d]`: the learned 1D
-/// rows `pos_1d` of the latent and state tokens, then the 2D sine embedding of each
-/// camera's `(h, w)` feature map.
-fn encoder_pos(pos_1d: &[f32], cameras: usize, (fh, fw): (usize, usize), d: usize) -> Vec<f32> {
+/// Multiply-adds × 2 of the ResNet-18 on one `hw` image and of the projection of its
+/// `n_img` feature-map tokens to width `d`.
+fn backbone_flops(backbone: &Backbone, hw: (usize, usize), n_img: u64, d: u64) -> u64 {
+    let conv = |c: &Conv, hw: (usize, usize)| {
+        let (oh, ow) = c.out_size(hw.0, hw.1);
+        (2 * oh * ow * c.k * c.k * c.cin * c.cout) as u64
+    };
+    let mut hw = hw;
+    let mut total = conv(&backbone.stem, hw);
+    hw = backbone.stem.out_size(hw.0, hw.1);
+    hw = ((hw.0 + 2 - 3) / 2 + 1, (hw.1 + 2 - 3) / 2 + 1);
+    for b in &backbone.blocks {
+        total += conv(&b.conv1, hw);
+        if let Some(dn) = &b.down {
+            total += conv(dn, hw);
+        }
+        hw = b.conv1.out_size(hw.0, hw.1);
+        total += conv(&b.conv2, hw);
+    }
+    total + 2 * n_img * 512 * d
+}
+
+/// Positional embedding of the encoder tokens `[n_1d + cameras * h * w, d]`: the learned
+/// 1D rows `pos_1d` of the latent, state and (with `n_1d` 3) environment-state tokens,
+/// then the 2D sine embedding of each camera's `(h, w)` feature map.
+fn encoder_pos(
+    pos_1d: &[f32],
+    n_1d: usize,
+    cameras: usize,
+    (fh, fw): (usize, usize),
+    d: usize,
+) -> Vec<f32> {
     let n_img = fh * fw;
-    let mut pos = vec![0.0; (2 + n_img * cameras) * d];
-    pos[..2 * d].copy_from_slice(pos_1d);
+    let mut pos = vec![0.0; (n_1d + n_img * cameras) * d];
+    pos[..n_1d * d].copy_from_slice(pos_1d);
     for cam in 0..cameras {
-        let base = (2 + cam * n_img) * d;
+        let base = (n_1d + cam * n_img) * d;
         sine_2d(&mut pos[base..base + n_img * d], fh, fw, d);
     }
     pos

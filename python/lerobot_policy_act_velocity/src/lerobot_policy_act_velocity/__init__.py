@@ -2,8 +2,9 @@
 
 Importing the package (LeRobot's ``register_third_party_plugins`` does it for every
 installed ``lerobot_policy_*`` distribution) registers the policy type ``act_velocity`` and
-installs the one LeRobot patch this plugin needs (:mod:`.patches`: ``action.velocity`` gets
-``action``'s frame offsets, for this policy type only).
+installs its LeRobot patches (:mod:`.patches`: ``action.velocity`` gets ``action``'s frame
+offsets, for this policy type only; with ``TONAV_CACHE_FRAMES=1``, camera-free datasets keep
+their built frames in memory).
 """
 
 from . import patches as _patches

@@ -17,7 +17,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from .features import ACTION, ACTION_VELOCITY, IMAGE_PREFIX, STATE
+from .features import ACTION, ACTION_VELOCITY, ENVIRONMENT_STATE, IMAGE_PREFIX, STATE
 from .velocity import frame_velocity_labels, velocity_stats
 
 logger = logging.getLogger(__name__)
@@ -73,8 +73,12 @@ def check_features(features: dict[str, Any], config: Any | None = None) -> tuple
     """Presence and sizes. Returns (state_dim, action_dim, cameras, has action.velocity)."""
     cameras = _camera_keys(features)
     missing = [k for k in (STATE, ACTION) if k not in features]
-    if not cameras:
-        missing.insert(1 if STATE in missing else 0, "a camera (observation.images.<name>)")
+    if not cameras and ENVIRONMENT_STATE not in features:
+        # ACT needs an image or an environment state (tonav's: the RGB-D thumbnail).
+        missing.insert(
+            1 if STATE in missing else 0,
+            f"a camera (observation.images.<name>) or '{ENVIRONMENT_STATE}'",
+        )
     if missing:
         raise MissingFeatureError(
             "the dataset lacks the feature(s) the act_velocity policy needs: "

@@ -5,11 +5,14 @@ recorded master velocity that ``tonav teleop --record`` writes, the velocity hea
 output, and the prefix of its normaliser statistics in a checkpoint.
 """
 
-from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGE, OBS_STATE
 
 STATE = OBS_STATE
+# What `tonav teleop --thumbnail` records: the camera's RGB-D thumbnail
+# (``tonav_policy::thumbnail``), ACT's environment-state token.
+ENVIRONMENT_STATE = OBS_ENV_STATE
 ACTION_VELOCITY = f"{ACTION}.velocity"
 ACTION_IS_PAD = f"{ACTION}_is_pad"
 IMAGE_PREFIX = OBS_IMAGE
 
-__all__ = ["ACTION", "ACTION_IS_PAD", "ACTION_VELOCITY", "IMAGE_PREFIX", "STATE"]
+__all__ = ["ACTION", "ACTION_IS_PAD", "ACTION_VELOCITY", "ENVIRONMENT_STATE", "IMAGE_PREFIX", "STATE"]
