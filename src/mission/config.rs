@@ -569,6 +569,9 @@ pub struct ManipulationSettings {
     pub max_jump_rad: f64,
     /// Largest accepted chunk age at arrival, s. Default 0.3.
     pub max_chunk_age_s: f64,
+    /// How far beyond a joint's range a chunk's sample is clamped to it instead of the
+    /// chunk refused, rad (0: refuse any). Default 0.05.
+    pub limit_margin_rad: f64,
 }
 
 impl Default for ManipulationSettings {
@@ -585,6 +588,7 @@ impl Default for ManipulationSettings {
             crossfade_s: e.crossfade.as_secs_f64(),
             max_jump_rad: e.max_jump_rad,
             max_chunk_age_s: e.max_chunk_age.as_secs_f64(),
+            limit_margin_rad: e.limit_margin_rad,
         }
     }
 }
@@ -670,11 +674,13 @@ impl ManipulationSettings {
             ));
         }
         positive("manipulation.max_jump_rad", self.max_jump_rad)?;
+        non_negative("manipulation.limit_margin_rad", self.limit_margin_rad)?;
         Ok(ExecutorConfig {
             ensemble_coeff: self.ensemble_coeff,
             crossfade: secs("manipulation.crossfade_s", self.crossfade_s)?,
             max_jump_rad: self.max_jump_rad,
             max_chunk_age: secs("manipulation.max_chunk_age_s", self.max_chunk_age_s)?,
+            limit_margin_rad: self.limit_margin_rad,
         })
     }
 }

@@ -41,6 +41,11 @@ pub const DEFAULT_CROSSFADE: TimeDelta = TimeDelta::from_millis(100);
 /// Default largest accepted jump between the current reference and a new chunk's value
 /// at the arrival instant, per joint: 0.25 rad (TONAV's choice).
 pub const DEFAULT_MAX_JUMP_RAD: f64 = 0.25;
+/// Default distance beyond a joint's position range within which a chunk's sample is
+/// clamped to the range instead of refused: 0.05 rad (TONAV's choice). A learned policy
+/// whose demonstrations start at a range end (the Piper's folded pose has joint 2 at its
+/// minimum, 0 rad) predicts values a few hundredths of a radian beyond it.
+pub const DEFAULT_LIMIT_MARGIN_RAD: f64 = 0.05;
 /// Default largest accepted age of a chunk (arrival time minus observation stamp): 300 ms.
 pub const DEFAULT_MAX_CHUNK_AGE: TimeDelta = TimeDelta::from_millis(300);
 
@@ -70,6 +75,11 @@ pub struct ExecutorConfig {
     pub max_jump_rad: f64,
     /// Largest accepted `now - chunk.start()` at arrival, ≥ 0. Default 300 ms.
     pub max_chunk_age: TimeDelta,
+    /// How far beyond a joint's position range a sample may lie and be clamped to the
+    /// range (its velocity's outward part then set to 0) instead of the chunk refused,
+    /// rad, ≥ 0 (0: any sample outside is refused). Default 0.05 rad
+    /// ([`DEFAULT_LIMIT_MARGIN_RAD`]).
+    pub limit_margin_rad: f64,
 }
 
 impl Default for ExecutorConfig {
@@ -79,6 +89,7 @@ impl Default for ExecutorConfig {
             crossfade: DEFAULT_CROSSFADE,
             max_jump_rad: DEFAULT_MAX_JUMP_RAD,
             max_chunk_age: DEFAULT_MAX_CHUNK_AGE,
+            limit_margin_rad: DEFAULT_LIMIT_MARGIN_RAD,
         }
     }
 }
@@ -95,6 +106,8 @@ pub enum ExecutorConfigError {
     MaxJump(f64),
     /// `max_chunk_age` is negative (value in s).
     MaxChunkAge(f64),
+    /// `limit_margin_rad` is not finite and >= 0.
+    LimitMargin(f64),
 }
 
 impl fmt::Display for ExecutorConfigError {
@@ -104,6 +117,7 @@ impl fmt::Display for ExecutorConfigError {
             Self::Crossfade(v) => write!(f, "crossfade must be >= 0 s, got {v} s"),
             Self::MaxJump(v) => write!(f, "max_jump_rad must be finite and > 0, got {v}"),
             Self::MaxChunkAge(v) => write!(f, "max_chunk_age must be >= 0 s, got {v} s"),
+            Self::LimitMargin(v) => write!(f, "limit_margin_rad must be finite and >= 0, got {v}"),
         }
     }
 }
@@ -313,6 +327,9 @@ pub struct Accepted {
     /// `true` if the chunk was merged with the executing plan by temporal ensembling,
     /// `false` if it replaced the plan (ensembling off, or nothing to merge with).
     pub ensembled: bool,
+    /// Samples with a joint beyond its position range (within
+    /// [`ExecutorConfig::limit_margin_rad`]) that were clamped to it.
+    pub clamped_samples: usize,
 }
 
 /// The executing plan: ensembled samples on a regular time grid.
@@ -487,6 +504,9 @@ impl<const N: usize, const H: usize> ChunkExecutor<N, H> {
                 config.max_chunk_age.as_secs_f64(),
             ));
         }
+        if !config.limit_margin_rad.is_finite() || config.limit_margin_rad < 0.0 {
+            return Err(ExecutorConfigError::LimitMargin(config.limit_margin_rad));
+        }
         // LeRobot: `exp(-k * arange(chunk))` and its `cumsum`, in that order.
         let k = config.ensemble_coeff.unwrap_or(0.0);
         let mut weights = [0.0; H];
@@ -640,7 +660,9 @@ impl<const N: usize, const H: usize> ChunkExecutor<N, H> {
     ) -> Result<Accepted, ChunkRejection> {
         let current = self.reference(now);
         match self.validate(chunk, velocities, now, &current.position_rad) {
-            Ok((chunk_velocity, skipped)) => {
+            Ok((clamped, chunk_velocity, skipped)) => {
+                let clamped_samples = clamped.as_ref().map_or(0, |(_, n)| *n);
+                let chunk = clamped.as_ref().map_or(chunk, |(c, _)| c);
                 let ensembled = self.merge(chunk, &chunk_velocity, skipped, now);
                 self.fade = (self.config.crossfade.is_positive()).then_some(Fade {
                     start: now,
@@ -651,6 +673,7 @@ impl<const N: usize, const H: usize> ChunkExecutor<N, H> {
                 Ok(Accepted {
                     skipped_samples: skipped,
                     ensembled,
+                    clamped_samples,
                 })
             }
             Err(rejection) => {
@@ -665,15 +688,25 @@ impl<const N: usize, const H: usize> ChunkExecutor<N, H> {
         }
     }
 
-    /// Checks a chunk; on success returns its velocities (predicted or derived) and the
-    /// number of whole steps between its stamp and `now`.
+    /// Checks a chunk; on success returns its copy clamped to the position range with
+    /// the number of clamped samples (`None` if nothing was clamped), its velocities
+    /// (predicted or derived, clamped alike) and the number of whole steps between its
+    /// stamp and `now`.
+    #[allow(clippy::type_complexity)]
     fn validate(
         &self,
         chunk: &ActionVelocityChunk<N, H>,
         velocities: ChunkVelocities,
         now: Timestamp,
         current: &JointVector<N>,
-    ) -> Result<([JointVector<N>; H], usize), ChunkRejection> {
+    ) -> Result<
+        (
+            Option<(ActionVelocityChunk<N, H>, usize)>,
+            [JointVector<N>; H],
+            usize,
+        ),
+        ChunkRejection,
+    > {
         let samples = chunk.as_slice();
         let len = samples.len();
         if len == 0 {
@@ -711,7 +744,15 @@ impl<const N: usize, const H: usize> ChunkExecutor<N, H> {
                 ChunkVelocities::FromPositions => finite_difference(samples, i, h),
             };
         }
-        for (i, (s, v)) in samples.iter().zip(velocity.iter()).enumerate() {
+        let mut positions = [JointVector::zeros(); H];
+        let mut clamped_samples = 0;
+        let margin = self.config.limit_margin_rad;
+        let (lo, hi) = (
+            self.limits.position_min_rad(),
+            self.limits.position_max_rad(),
+        );
+        for (i, (s, v)) in samples.iter().zip(velocity.iter_mut()).enumerate() {
+            let mut clamped = false;
             for j in 0..N {
                 let (q, qd) = (s.position_rad[j], v[j]);
                 if !q.is_finite() || !qd.is_finite() {
@@ -720,23 +761,32 @@ impl<const N: usize, const H: usize> ChunkExecutor<N, H> {
                         joint: j,
                     });
                 }
-                if q < self.limits.position_min_rad()[j] || q > self.limits.position_max_rad()[j] {
+                if q < lo[j] - margin || q > hi[j] + margin {
                     return Err(ChunkRejection::PositionLimit {
                         sample: i,
                         joint: j,
                         value_rad: q,
                     });
                 }
+                positions[i][j] = q.clamp(lo[j], hi[j]);
+                if q < lo[j] {
+                    v[j] = qd.max(0.0);
+                    clamped = true;
+                } else if q > hi[j] {
+                    v[j] = qd.min(0.0);
+                    clamped = true;
+                }
                 let vmax = self.limits.velocity_max_rad_s()[j];
-                if qd.abs() > vmax {
+                if v[j].abs() > vmax {
                     return Err(ChunkRejection::VelocityLimit {
                         sample: i,
                         joint: j,
-                        value_rad_s: qd,
+                        value_rad_s: v[j],
                     });
                 }
                 if let Some(next) = samples.get(i + 1) {
-                    let implied = (next.position_rad[j] - q) / h;
+                    let next_q = next.position_rad[j].clamp(lo[j], hi[j]);
+                    let implied = (next_q - positions[i][j]) / h;
                     if implied.abs() > vmax {
                         return Err(ChunkRejection::StepTooLarge {
                             sample: i,
@@ -746,8 +796,22 @@ impl<const N: usize, const H: usize> ChunkExecutor<N, H> {
                     }
                 }
             }
+            clamped_samples += usize::from(clamped);
         }
-        let (q_now, _) = chunk_at(chunk, &velocity, age.as_nanos());
+        let clamped = if clamped_samples == 0 {
+            None
+        } else {
+            // The same start and step as `chunk`, which were valid; at most H samples.
+            let mut c = ActionVelocityChunk::new(chunk.start(), chunk.step())
+                .map_err(|_| ChunkRejection::Empty)?;
+            for (q, qd) in positions.iter().zip(&velocity).take(len) {
+                c.push(tonav_core::ActionVelocity::new(*q, *qd))
+                    .map_err(|_| ChunkRejection::Empty)?;
+            }
+            Some((c, clamped_samples))
+        };
+        let checked = clamped.as_ref().map_or(chunk, |(c, _)| c);
+        let (q_now, _) = chunk_at(checked, &velocity, age.as_nanos());
         for j in 0..N {
             let jump = q_now[j] - current[j];
             if jump.abs() > self.config.max_jump_rad {
@@ -757,7 +821,7 @@ impl<const N: usize, const H: usize> ChunkExecutor<N, H> {
                 });
             }
         }
-        Ok((velocity, skipped))
+        Ok((clamped, velocity, skipped))
     }
 
     /// Merges a validated chunk into the plan; returns whether it was ensembled.

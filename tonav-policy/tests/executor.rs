@@ -789,3 +789,68 @@ fn temporal_ensembling_matches_lerobot_act_temporal_ensembler() {
         );
     }
 }
+
+#[test]
+fn samples_just_beyond_the_range_are_clamped_to_it_and_counted() {
+    // Joint 1 starts at its maximum (1.5 rad) and the chunk overshoots it by 0.03 rad,
+    // moving outwards: within the 0.05 rad margin, so clamped, not refused.
+    let mut exec =
+        ChunkExecutor::<2, H>::new(no_fade(), limits(), JointVector::<2>::from([0.0, 1.5]))
+            .unwrap();
+    let over = chunk_of(ms(0), H, |t| ([0.0, 1.53 - 0.1 * t], [0.0, 0.2]));
+    let accepted = exec
+        .submit(&over, ChunkVelocities::Predicted, ms(0))
+        .unwrap();
+    assert!(accepted.clamped_samples > 0 && accepted.clamped_samples < H);
+    for t in [0, 33, 100, 250] {
+        let r = exec.reference(ms(t));
+        assert!(r.position_rad[1] <= 1.5, "{t} ms: {:?}", r.position_rad);
+        if r.position_rad[1] == 1.5 {
+            // No velocity further out at the clamped samples.
+            assert!(r.velocity_rad_s[1] <= 0.0, "{t} ms: {:?}", r.velocity_rad_s);
+        }
+    }
+    // Beyond the margin: refused as before; with no margin any overshoot is.
+    let far = chunk_of(ms(0), H, |_| ([0.0, 1.56], [0.0, 0.0]));
+    assert!(matches!(
+        exec.submit(&far, ChunkVelocities::Predicted, ms(10)),
+        Err(ChunkRejection::PositionLimit {
+            sample: 0,
+            joint: 1,
+            ..
+        })
+    ));
+    let strict = ExecutorConfig {
+        limit_margin_rad: 0.0,
+        ..no_fade()
+    };
+    let mut exec =
+        ChunkExecutor::<2, H>::new(strict, limits(), JointVector::<2>::from([0.0, 1.5])).unwrap();
+    assert!(matches!(
+        exec.submit(&over, ChunkVelocities::Predicted, ms(0)),
+        Err(ChunkRejection::PositionLimit {
+            sample: 0,
+            joint: 1,
+            ..
+        })
+    ));
+    // A chunk inside the range is not clamped.
+    let inside = chunk_of(ms(0), H, |t| ([0.0, 1.4 - 0.1 * t], [0.0, -0.1]));
+    assert_eq!(
+        exec.submit(&inside, ChunkVelocities::Predicted, ms(0))
+            .unwrap()
+            .clamped_samples,
+        0
+    );
+    assert!(matches!(
+        ChunkExecutor::<2, H>::new(
+            ExecutorConfig {
+                limit_margin_rad: -0.1,
+                ..no_fade()
+            },
+            limits(),
+            JointVector::<2>::zeros()
+        ),
+        Err(tonav_policy::executor::ExecutorConfigError::LimitMargin(_))
+    ));
+}

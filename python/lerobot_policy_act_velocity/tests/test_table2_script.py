@@ -1,6 +1,6 @@
 """``scripts/table2.sh`` (issue 16's record -> train -> evaluate pipeline) end to end at a
 tiny size: two demonstrations per mode, two training steps per policy, one evaluation seed,
-on the drawer. It checks the pipeline's plumbing and outputs, not the policies' quality
+on the drawer, with the default observation (the camera's RGB-D thumbnail). It checks the pipeline's plumbing and outputs, not the policies' quality
 (the README's Table II comes from the full-size run)."""
 
 from __future__ import annotations
@@ -46,6 +46,10 @@ def test_table2_script_records_trains_and_evaluates(tmp_path: Path) -> None:
     ]
     for r in rows:
         assert r["task"] == "drawer" and r["seeds"] == "1" and r["steps"] == "2"
+        assert r["observation"] == "thumbnail"
+        ckpt = out / "drawer" / f"{r['policy']}-{r['demonstrations']}" / "checkpoints" / "last" / "pretrained_model"
+        inputs = json.loads((ckpt / "config.json").read_text())["input_features"]
+        assert set(inputs) == {"observation.state", "observation.environment_state"}, inputs
         assert int(r["chunks_submitted"]) > 0
         (report,) = json.loads((out / "drawer" / f"{r['policy']}-{r['demonstrations']}.eval.json").read_text())
         assert report["summary"]["successes"] == int(r["successes"])

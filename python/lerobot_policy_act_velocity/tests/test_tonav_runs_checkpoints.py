@@ -13,6 +13,7 @@ import json
 import os
 import re
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -33,8 +34,9 @@ def binary(env: str, default: Path) -> Path:
     return path
 
 
-def train(dataset: Path, out: Path, policy_type: str, steps: int, *extra: str) -> TrainRun:
-    """Stock `lerobot-train`, CPU, offline, the tests' tiny transformer."""
+def train(dataset: Path, out: Path, policy_type: str, steps: int, *extra: str, env_extra=None) -> TrainRun:
+    """Stock `lerobot-train`, CPU, offline, the tests' tiny transformer (``env_extra``: more
+    environment variables)."""
     import time
 
     cmd = [
@@ -55,7 +57,7 @@ def train(dataset: Path, out: Path, policy_type: str, steps: int, *extra: str) -
         *TINY_POLICY,
         *extra,
     ]
-    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_DATASETS_OFFLINE="1")
+    env = dict(os.environ, HF_HUB_OFFLINE="1", HF_DATASETS_OFFLINE="1", **(env_extra or {}))
     start = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
     run = TrainRun(out, proc.returncode, proc.stdout + proc.stderr, time.perf_counter() - start)
@@ -206,3 +208,66 @@ def test_tonav_eval_refuses_a_directory_that_is_no_checkpoint(tmp_path):
     proc = run_eval(tmp_path, tmp_path, "drawer", "--seeds", "1")
     assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr
     assert "error: " in proc.stderr and str(tmp_path) in proc.stderr, proc.stderr
+
+
+@pytest.fixture(scope="session")
+def thumbnail_dataset(tmp_path_factory) -> Path:
+    """``tonav teleop --randomize --thumbnail`` (2 drawer episodes), then its copy without images."""
+    out = tmp_path_factory.mktemp("thumbnail")
+    cmd = [str(binary("TONAV_BIN", DEFAULT_BIN)), "teleop", "--master", "sim", "--follower", "sim"]
+    cmd += ["--task", "drawer", "--randomize", "--thumbnail", "--record", str(out), "--episodes", "2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    info = json.loads((out / "drawer" / "meta" / "info.json").read_text())
+    assert info["features"]["observation.environment_state"]["shape"] == [768], info["features"].keys()
+    assert "observation.images.front" in info["features"]
+    dst = out / "drawer-without-images"
+    script = REPO / "python" / "lerobot_policy_act_velocity" / "scripts" / "without_images.py"
+    proc = subprocess.run([sys.executable, str(script), str(out / "drawer"), str(dst)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    copied = json.loads((dst / "meta" / "info.json").read_text())
+    assert "observation.images.front" not in copied["features"]
+    assert copied["tonav_task"] == "drawer" and (dst / "meta" / "tonav_episodes.jsonl").is_file()
+    return dst
+
+
+@pytest.fixture(scope="session")
+def thumbnail_run(thumbnail_dataset, tmp_path_factory) -> TrainRun:
+    return train(
+        thumbnail_dataset,
+        tmp_path_factory.mktemp("thumbnail-train") / "act_velocity",
+        "act_velocity",
+        60,
+        "--policy.optimizer_lr=1e-3",
+        '--policy.normalization_mapping={"VISUAL": "IDENTITY", "STATE": "MEAN_STD", "ENV": "MEAN_STD", "ACTION": "MEAN_STD"}',
+        env_extra={"TONAV_CACHE_FRAMES": "1"},
+    )
+
+
+def test_a_thumbnail_checkpoint_matches_pytorch_in_rust_and_runs_in_tonav_eval(thumbnail_run, tmp_path, capsys):
+    ckpt = thumbnail_run.checkpoint
+    config = json.loads((ckpt / "config.json").read_text())
+    assert set(config["input_features"]) == {"observation.state", "observation.environment_state"}
+    reference = tmp_path / "reference.json"
+    ref = reference_chunk(ckpt, reference, seed=7)
+    assert len(ref["env_state"]) == 768
+    cmd = [str(binary("TONAV_ACT_BIN", DEFAULT_ACT_BIN)), str(ckpt), "--check", str(reference)]
+    cmd += ["--tolerance", str(PARITY_TOLERANCE)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    diffs = dict(re.findall(r"(positions|velocities): max \|rust - reference\| = ([0-9.e+-]+)", proc.stdout))
+    assert set(diffs) == {"positions", "velocities"}, proc.stdout
+    out = tmp_path / "eval.json"
+    proc = run_eval(ckpt, tmp_path, "drawer", "--seeds", "1", "--json", str(out))
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr
+    assert "observation.environment_state 768 (the RGB-D thumbnail)" in proc.stdout, proc.stdout[:2000]
+    (report,) = json.loads(out.read_text())
+    assert report["summary"]["chunks_submitted"] > 0
+    # A thumbnail policy is still checked against its task.
+    proc = run_eval(ckpt, tmp_path, "lamp", "--seeds", "1")
+    assert proc.returncode == 2 and "not on `lamp`" in proc.stderr, proc.stderr
+    with capsys.disabled():
+        print(
+            f"\n[act_velocity on the thumbnail, 60 steps, {thumbnail_run.wall_s:.0f} s] Rust vs PyTorch "
+            f"max abs: positions {diffs['positions']}, velocities {diffs['velocities']}"
+        )

@@ -210,3 +210,45 @@ def test_head_and_config_must_agree(position_run, tmp_path):
     (ckpt / "config.json").write_text(json.dumps(config))
     with pytest.raises(ValueError, match=r"velocity head tensors none do not match .*use_velocity_head=True"):
         load_checkpoint(ckpt)
+
+
+def test_the_frame_cache_keeps_camera_free_frames_only_when_asked(rust_dataset, tmp_path, monkeypatch):
+    """TONAV_CACHE_FRAMES=1: a camera-free dataset's frames come back equal (and from the
+    cache) on the second read; a dataset with a camera is never cached."""
+    from helpers import copy_dataset, drop_feature
+    from lerobot.datasets import LeRobotDataset
+    from lerobot.datasets import factory
+
+    from lerobot_policy_act_velocity import patches
+
+    no_camera = copy_dataset(rust_dataset, tmp_path / "no-camera")
+    drop_feature(no_camera, "observation.images.front")
+
+    def dataset(root):
+        cfg = tiny_config()
+        from lerobot.datasets import LeRobotDatasetMetadata
+
+        meta = LeRobotDatasetMetadata(f"local/{root.name}", root=root)
+        delta = factory.resolve_delta_timestamps(cfg, meta)
+        return LeRobotDataset(f"local/{root.name}", root=root, delta_timestamps=delta)
+
+    monkeypatch.setenv(patches.CACHE_ENV, "1")
+    ds = dataset(no_camera)
+    assert patches.frame_cache_enabled(ds)
+    first = ds[5]
+    again = ds[5]
+    assert again is not first and set(again) == set(first)
+    for key, value in first.items():
+        if isinstance(value, torch.Tensor):
+            assert torch.equal(value, again[key]), key
+    assert again["action"] is first["action"], "the second read did not come from the cache"
+    assert list(ds.__dict__[patches._CACHE_ATTR]) == [5]
+    # With a camera: LeRobot's frame each time.
+    with_camera = dataset(rust_dataset)
+    assert not patches.frame_cache_enabled(with_camera)
+    assert with_camera[5]["action"] is not with_camera[5]["action"]
+    # Not asked: nothing kept.
+    monkeypatch.delenv(patches.CACHE_ENV)
+    plain = dataset(no_camera)
+    assert plain[5]["action"] is not plain[5]["action"]
+    assert patches._CACHE_ATTR not in plain.__dict__
