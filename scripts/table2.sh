@@ -132,7 +132,8 @@ for task in $TASKS; do
                 ${obs_args[@]+"${obs_args[@]}"} \
                 --policy.optimizer_lr="$LR" --policy.optimizer_lr_backbone="$LR" \
                 --batch_size="$BATCH" --steps="$STEPS" --save_freq="$STEPS" --log_freq=100 \
-                --num_workers=0 --seed=1000 --output_dir="$run" ${train_args[@]+"${train_args[@]}"} 2>&1 | stdbuf -oL tr "\r" "\n" | grep --line-buffered -E "step:|Error|error" || true
+                --num_workers=0 --seed=1000 --output_dir="$run" ${train_args[@]+"${train_args[@]}"} 2>&1 | stdbuf -oL tr "\r" "\n" | grep --line-buffered -E "step:|Error|error" \
+                | grep --line-buffered -v -E "torchcodec|libav|FFmpeg|load this library" || true
             [ -f "$ckpt/model.safetensors" ] || { echo "table2.sh: training $run failed" >&2; exit 1; }
             train_s=$(($(date +%s) - start))
             echo "$train_s" >"$run/train_seconds"

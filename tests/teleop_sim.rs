@@ -361,3 +361,35 @@ fn coupled_and_position_only_demonstrations_never_mix_in_one_dataset() {
     assert!(lines.is_empty(), "{lines:?}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_dataset_is_recorded_with_the_thumbnail_throughout_or_without_it() {
+    use tonav::teleop::sim::open_recording;
+    let dir = std::env::temp_dir().join(format!("tonav-teleop-thumb-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let with = || {
+        let mut spec = tonav::dataset::DatasetSpec::piper_arm(30, Some((160, 120)));
+        spec.environment_state = Some(tonav::policy::thumbnail::thumbnail_names());
+        spec
+    };
+    let without = || tonav::dataset::DatasetSpec::piper_arm(30, Some((160, 120)));
+    let w = open_recording(&dir, with(), false, &mut |_| {}).unwrap();
+    assert_eq!(
+        w.info().features[tonav::dataset::ENVIRONMENT_STATE].shape,
+        vec![tonav::policy::thumbnail::THUMBNAIL_LEN]
+    );
+    drop(w);
+    open_recording(&dir, with(), false, &mut |_| {}).unwrap();
+    let err = open_recording(&dir, without(), false, &mut |_| {}).unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            TeleopError::InvalidConfig {
+                what: "--thumbnail",
+                ..
+            }
+        ) && err.to_string().contains("with the thumbnail"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

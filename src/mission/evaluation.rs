@@ -144,6 +144,10 @@ pub struct EvalRow {
     /// evaluations written before it was added).
     #[serde(default)]
     pub first_rejection: Option<ChunkRejectionRecord>,
+    /// Samples of accepted chunks clamped to a joint's range (absent from evaluations
+    /// written before it was added: 0).
+    #[serde(default)]
+    pub chunk_samples_clamped: u64,
     /// The base's final pose against the drawn world's manipulation-ready pose.
     pub final_pose_error: Option<PoseError>,
     /// The run's simulated duration, s.
@@ -171,6 +175,10 @@ pub struct EvalSummary {
     pub chunks_submitted: u64,
     /// Chunks rejected, all runs together.
     pub chunks_rejected: u64,
+    /// Chunk samples clamped to a joint's range, all runs together (absent from
+    /// evaluations written before it was added: 0).
+    #[serde(default)]
+    pub chunk_samples_clamped: u64,
 }
 
 impl EvalSummary {
@@ -200,6 +208,7 @@ impl EvalSummary {
             mean_tracking_rms_rad: mean(|r| r.tracking_rms_rad),
             chunks_submitted: rows.iter().map(|r| u64::from(r.chunks_submitted)).sum(),
             chunks_rejected: rows.iter().map(|r| u64::from(r.chunks_rejected)).sum(),
+            chunk_samples_clamped: rows.iter().map(|r| r.chunk_samples_clamped).sum(),
         }
     }
 }
@@ -282,6 +291,7 @@ pub fn evaluate(
             tracking_rms_rad: m.tracking_rms_rad,
             chunks_submitted: m.chunks_submitted,
             chunks_rejected: m.chunks_rejected,
+            chunk_samples_clamped: m.chunk_samples_clamped,
             first_rejection: m.first_rejection.clone(),
             final_pose_error: report.final_pose_error,
             duration_s: report.duration_s,
@@ -405,6 +415,7 @@ mod tests {
             chunks_submitted: 10,
             chunks_rejected: u32::from(!success),
             first_rejection: None,
+            chunk_samples_clamped: 0,
             final_pose_error: None,
             duration_s: 1.0,
             draw: EvalDraw {

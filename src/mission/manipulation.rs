@@ -109,10 +109,13 @@ impl ManipulationStage {
         self.next_chunk = self.next_chunk.saturating_add(DEFAULT_CHUNK_STEP);
         let chunk = chunk?;
         self.metrics.chunks_submitted += 1;
-        let rejection = self
-            .executor
-            .submit(chunk, ChunkVelocities::Predicted, now)
-            .err()?;
+        let rejection = match self.executor.submit(chunk, ChunkVelocities::Predicted, now) {
+            Ok(accepted) => {
+                self.metrics.chunk_samples_clamped += accepted.clamped_samples as u64;
+                return None;
+            }
+            Err(rejection) => rejection,
+        };
         self.metrics
             .record_rejection(self.elapsed_s(now), &rejection)
             .then(|| format!("chunk rejected ({}): {rejection}", rejection.reason()))

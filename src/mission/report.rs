@@ -332,6 +332,11 @@ pub struct ManipulationMetrics {
     /// The first rejection, `None` if every chunk was accepted.
     #[serde(default)]
     pub first_rejection: Option<ChunkRejectionRecord>,
+    /// Samples of accepted chunks that the executor clamped to a joint's range (they
+    /// lay within `manipulation.limit_margin_rad` beyond it). Absent from reports written
+    /// before it existed, which read back as 0.
+    #[serde(default)]
+    pub chunk_samples_clamped: u64,
     /// Times contact was made (joint torque norm above the contact threshold).
     pub contacts: u32,
     /// Times contact was lost before the task succeeded.
@@ -553,6 +558,12 @@ pub fn format_table(r: &MissionReport) -> String {
             "chunks (submitted / rejected)".into(),
             format!("{} / {}", m.chunks_submitted, m.chunks_rejected),
         ));
+        if m.chunk_samples_clamped > 0 {
+            rows.push((
+                "chunk samples clamped to the joint range".into(),
+                m.chunk_samples_clamped.to_string(),
+            ));
+        }
         if !m.chunks_rejected_by_reason.is_empty() {
             let reasons: Vec<String> = m
                 .chunks_rejected_by_reason
