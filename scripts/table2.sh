@@ -21,7 +21,7 @@
 #   VARIANTS  any of act_velocity:coupled act:coupled act_velocity:position_only
 #             act:position_only (default: all four)
 #   EPISODES  demonstrations per task and mode (default 40)
-#   STEPS     training steps per policy (default: thumbnail 3000, image 2000)
+#   STEPS     training steps per policy (default 2000)
 #   BATCH     batch size (default: thumbnail 32, image 8)
 #   LR        learning rate, transformer and backbone (default: thumbnail 3e-4, image 1e-4)
 #   DIM       transformer width (default: thumbnail 128, image 64; feed-forward 4 x DIM)
@@ -40,7 +40,8 @@
 # 160x120 images. Outputs: OUT/<task>/demos-<mode>/ (datasets),
 # OUT/<task>/<policy>-<mode>/ (training runs), OUT/<task>/<policy>-<mode>.eval.json,
 # OUT/<task>/trace-<policy>-<mode>/ (joint traces), OUT/table2.csv (one row per task,
-# policy and mode) and OUT/fig8_drawer_joints.png. Existing datasets and finished
+# policy and mode), OUT/table2.md (Table II's shape, scripts/table2_summary.py) and
+# OUT/fig8_drawer_joints.png. Existing datasets and finished
 # training runs are reused, so an interrupted run resumes where it stopped.
 set -euo pipefail
 
@@ -49,7 +50,7 @@ cd "$ROOT"
 OUT="${1:-outputs/table2}"
 OBSERVATION="${OBSERVATION:-thumbnail}"
 case "$OBSERVATION" in
-    thumbnail) defaults=(3000 32 3e-4 128) ;;
+    thumbnail) defaults=(2000 32 3e-4 128) ;;
     image) defaults=(2000 8 1e-4 64) ;;
     *) echo "table2.sh: OBSERVATION is thumbnail or image, not '$OBSERVATION'" >&2; exit 1 ;;
 esac
@@ -166,5 +167,6 @@ if [ -f "$fig8_act" ] && [ -f "$fig8_av" ]; then
         --title "drawer, seed 1000000: ACT vs action-velocity (coupled demonstrations)" \
         "ACT=$fig8_act" "action-velocity=$fig8_av"
 fi
-echo "table2.sh: results in $CSV"
-column -s, -t "$CSV" 2>/dev/null || cat "$CSV"
+"$VENV/bin/python" scripts/table2_summary.py "$OUT" >"$OUT/table2.md"
+echo "table2.sh: results in $CSV and, in Table II's shape, $OUT/table2.md"
+cat "$OUT/table2.md"

@@ -54,6 +54,8 @@ def test_table2_script_records_trains_and_evaluates(tmp_path: Path) -> None:
         (report,) = json.loads((out / "drawer" / f"{r['policy']}-{r['demonstrations']}.eval.json").read_text())
         assert report["summary"]["successes"] == int(r["successes"])
         assert (out / "drawer" / f"trace-{r['policy']}-{r['demonstrations']}" / "drawer_seed1000000.csv").is_file()
+    summary = (out / "table2.md").read_text()
+    assert "| action-velocity | velocity-coupled |" in summary and "| ACT | position-only |" in summary, summary
     for mode in ("coupled", "position_only"):
         info = json.loads((out / "drawer" / f"demos-{mode}" / "drawer" / "meta" / "info.json").read_text())
         assert info["total_episodes"] == 2 and info["tonav_teleop_mode"] == mode and info["tonav_task"] == "drawer"
