@@ -172,7 +172,8 @@ pub fn check_robot_fit(config: &ActConfig) -> Result<(), ActSourceError> {
         return Err(ActSourceError::Mismatch {
             key: ENVIRONMENT_STATE.to_owned(),
             reason: format!(
-                "shape [{n}]; the mission feeds the camera's RGB-D thumbnail there                  ({THUMBNAIL_LEN} values, as `tonav teleop --thumbnail` records it)"
+                "shape [{n}]; the mission feeds the camera's RGB-D thumbnail there \
+                 ({THUMBNAIL_LEN} values, as `tonav teleop --thumbnail` records it)"
             ),
         });
     }
@@ -204,7 +205,8 @@ fn fit_camera(
         return Err(ActSourceError::Mismatch {
             key: ENVIRONMENT_STATE.to_owned(),
             reason: format!(
-                "the camera's {width_px}x{height_px} px image is smaller than the                  {THUMBNAIL_COLS}x{THUMBNAIL_ROWS} thumbnail"
+                "the camera's {width_px}x{height_px} px image is smaller than the \
+                 {THUMBNAIL_COLS}x{THUMBNAIL_ROWS} thumbnail"
             ),
         });
     }

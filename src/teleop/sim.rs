@@ -709,7 +709,8 @@ pub fn open_recording(
         return Err(TeleopError::InvalidConfig {
             what: "--thumbnail",
             why: format!(
-                "{} was recorded {} the thumbnail (observation.environment_state); record                  {} into another directory",
+                "{} was recorded {} the thumbnail (observation.environment_state); record \
+                 {} into another directory",
                 root.display(),
                 if has { "with" } else { "without" },
                 if has { "without it" } else { "with it" },
