@@ -159,12 +159,23 @@ PY
     done
 done
 # Fig. 8: joints 1-3 of ACT vs the action-velocity policy (velocity-coupled
-# demonstrations) on the drawer, first evaluation seed.
-fig8_act="$OUT/drawer/trace-act-coupled/drawer_seed1000000.csv"
-fig8_av="$OUT/drawer/trace-act_velocity-coupled/drawer_seed1000000.csv"
+# demonstrations) on the drawer, on the first evaluation seed both did (else the first).
+fig8_seed="$("$VENV/bin/python" - "$OUT/drawer" <<'PY' 2>/dev/null || echo 1000000
+import json, sys
+from pathlib import Path
+d = Path(sys.argv[1])
+(a,) = json.loads((d / "act-coupled.eval.json").read_text())
+(b,) = json.loads((d / "act_velocity-coupled.eval.json").read_text())
+done = {r["seed"] for r in b["rows"] if r["success"]}
+both = [r["seed"] for r in a["rows"] if r["success"] and r["seed"] in done]
+print(both[0] if both else a["rows"][0]["seed"])
+PY
+)"
+fig8_act="$OUT/drawer/trace-act-coupled/drawer_seed$fig8_seed.csv"
+fig8_av="$OUT/drawer/trace-act_velocity-coupled/drawer_seed$fig8_seed.csv"
 if [ -f "$fig8_act" ] && [ -f "$fig8_av" ]; then
     "$TONAV_BIN" plot-joints --out "$OUT/fig8_drawer_joints.png" \
-        --title "drawer, seed 1000000: ACT vs action-velocity (coupled demonstrations)" \
+        --title "drawer, seed $fig8_seed: ACT vs action-velocity (coupled demonstrations)" \
         "ACT=$fig8_act" "action-velocity=$fig8_av"
 fi
 "$VENV/bin/python" scripts/table2_summary.py "$OUT" >"$OUT/table2.md"
