@@ -6,6 +6,7 @@ Run with lerobot 0.6.1 (Python >= 3.12):
     venv/bin/python tonav-policy/scripts/make_act_fixture.py tonav-policy/tests/act_fixture_full --full
     venv/bin/python tonav-policy/scripts/make_act_fixture.py tonav-policy/tests/act_fixture_2cam --two-cameras
     venv/bin/python tonav-policy/scripts/make_act_fixture.py tonav-policy/tests/act_fixture_prenorm --prenorm-gelu
+    venv/bin/python tonav-policy/scripts/make_act_fixture.py tonav-policy/tests/act_fixture_env --environment-state
 
 A LeRobot ACT policy (resnet18 backbone, small transformer) gets deterministic weights
 from `fixture_value` (the Rust test implements the same formula), is saved with
@@ -138,18 +139,36 @@ def prenorm_gelu_config() -> ACTConfig:
     )
 
 
-def main(out: Path, full: bool, two_cameras: bool = False, prenorm_gelu: bool = False) -> None:
+ENV = 12
+
+
+def environment_state_config() -> ACTConfig:
+    """The small config without a camera and with a 12-value environment state (ENV
+    normalised by mean and std): ACT's environment-state token, no backbone."""
+    cfg = small_config()
+    del cfg.input_features["observation.images.front"]
+    cfg.input_features["observation.environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(ENV,))
+    cfg.normalization_mapping = {**cfg.normalization_mapping, "ENV": NormalizationMode.MEAN_STD}
+    return cfg
+
+
+def main(
+    out: Path, full: bool, two_cameras: bool = False, prenorm_gelu: bool = False, environment: bool = False
+) -> None:
     global STATE, ACTION, H, W
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(0)
     if prenorm_gelu:
         cfg = prenorm_gelu_config()
+    elif environment:
+        cfg = environment_state_config()
     else:
         cfg = full_config() if full else two_camera_config() if two_cameras else small_config()
     two_cameras = two_cameras or prenorm_gelu
-    velocity = not (full or two_cameras)
+    velocity = not (full or two_cameras or environment)
     STATE, ACTION = cfg.robot_state_feature.shape[0], cfg.action_feature.shape[0]
-    H, W = cfg.image_features["observation.images.front"].shape[1:]
+    if not environment:
+        H, W = cfg.image_features["observation.images.front"].shape[1:]
     policy = ACTPolicy(cfg).eval()
     with torch.no_grad():
         for name, t in policy.state_dict().items():
@@ -184,6 +203,12 @@ def main(out: Path, full: bool, two_cameras: bool = False, prenorm_gelu: bool = 
         # Action bounds whose MIN_MAX map is not the identity.
         stats["action"]["min"] = torch.linspace(-1.5, -0.5, ACTION)
         stats["action"]["max"] = torch.linspace(0.5, 2.0, ACTION)
+    if environment:
+        del stats["observation.images.front"]
+        stats["observation.environment_state"] = {
+            "mean": torch.linspace(0.2, 0.6, ENV),
+            "std": torch.linspace(0.05, 0.3, ENV),
+        }
     if two_cameras:
         stats["observation.images.wrist"] = {
             "mean": torch.tensor([0.4, 0.5, 0.6]).reshape(3, 1, 1),
@@ -226,6 +251,9 @@ def main(out: Path, full: bool, two_cameras: bool = False, prenorm_gelu: bool = 
     yy, xx = torch.meshgrid(torch.arange(H), torch.arange(W), indexing="ij")
     img = torch.stack([(yy * 7 + xx * 3 + c * 50) % 256 for c in range(3)]).float() / 255.0
     batch = {"observation.state": state, "observation.images.front": img.unsqueeze(0)}
+    if environment:
+        del batch["observation.images.front"]
+        batch["observation.environment_state"] = torch.linspace(0.1, 0.9, ENV).unsqueeze(0)
     if two_cameras:
         wrist = torch.stack([(yy * 5 + xx * 11 + c * 70 + 90) % 256 for c in range(3)]).float() / 255.0
         batch["observation.images.wrist"] = wrist.unsqueeze(0)
@@ -250,6 +278,9 @@ def main(out: Path, full: bool, two_cameras: bool = False, prenorm_gelu: bool = 
         "lerobot": __import__("lerobot").__version__,
         "torch": torch.__version__,
     }
+    if environment:
+        del ref["image_hw"], ref["image_rule"]
+        ref["env_state"] = batch["observation.environment_state"][0].tolist()
     if two_cameras:
         ref["wrist_image_rule"] = "((5 y + 11 x + 70 c + 90) mod 256) / 255"
     if prenorm_gelu:
@@ -279,4 +310,12 @@ if __name__ == "__main__":
     # `make_act_fixture.py OUT --prenorm-gelu` the two-camera one with a pre-norm GELU
     # transformer, MIN_MAX actions and a 100-step chunk.
     flags = sys.argv[2:]
-    main(Path(sys.argv[1]), "--full" in flags, "--two-cameras" in flags, "--prenorm-gelu" in flags)
+    # `make_act_fixture.py OUT --environment-state` the small one without a camera and
+    # with an environment-state input.
+    main(
+        Path(sys.argv[1]),
+        "--full" in flags,
+        "--two-cameras" in flags,
+        "--prenorm-gelu" in flags,
+        "--environment-state" in flags,
+    )

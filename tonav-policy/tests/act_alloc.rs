@@ -3,7 +3,7 @@
 //! counting allocator sees every thread of the process), with each packed kernel this CPU
 //! has (AVX-512, AVX2, NEON; forced), with f32 and with bf16 weights, and, on x86-64,
 //! with every product on faer's row-major path; post-norm ReLU and pre-norm GELU
-//! transformers. (On aarch64 faer's matrix multiply, the `gemm` crate's, allocates its
+//! transformers, and a camera-free checkpoint with an environment state. (On aarch64 faer's matrix multiply, the `gemm` crate's, allocates its
 //! packing buffers on every product: `KernelChoice::Faer` is not counted there, and the
 //! NEON kernel, which runs every product of the forward, is.)
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -30,10 +30,11 @@ fn allocations(
     assert_eq!(policy.threads(), threads);
     let r = act_common::reference(fixture);
     let (state, images) = act_common::observation_images(&r);
+    let env_state = act_common::env_state(&r);
     let images: Vec<&[f32]> = images.iter().map(Vec::as_slice).collect();
     let obs = Observation {
         state: &state,
-        env_state: &[],
+        env_state: &env_state,
         images: &images,
     };
     policy.predict(&obs).unwrap();
@@ -74,7 +75,8 @@ fn main() {
         configs.len() >= 4,
         "a packed kernel runs on every CPU this is tested on"
     );
-    let fixtures = act_common::forward_fixtures("alloc");
+    let mut fixtures = act_common::forward_fixtures("alloc");
+    fixtures.push((act_common::FIXTURE_ENV, "alloc-env".to_owned()));
     let mut counts = Vec::new();
     for &(threads, kernel) in &configs {
         for (fixture, tag) in &fixtures {

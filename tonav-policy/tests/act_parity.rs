@@ -995,3 +995,60 @@ fn an_environment_state_input_is_read_with_or_without_a_camera() {
         }
     }
 }
+
+#[test]
+fn environment_state_checkpoint_matches_lerobot_within_1e4() {
+    // LeRobot's ACT without a camera: latent, state and environment-state tokens only.
+    let fixture = act_common::FIXTURE_ENV;
+    let dir = checkpoint(
+        fixture,
+        "env",
+        "model.safetensors.header.json",
+        None,
+        |_| {},
+    );
+    let r = reference(fixture);
+    let state = act_common::vector(&r["state"]);
+    let env = act_common::env_state(&r);
+    assert_eq!(env.len(), 12);
+    for kernel in available_kernels() {
+        let mut policy = load_kernel(&dir, kernel);
+        let config = policy.config().clone();
+        assert_eq!((config.env_state_dim, config.cameras.len()), (Some(12), 0));
+        assert_eq!(config.norm_env, NormMode::MeanStd);
+        let out = policy
+            .predict(&Observation {
+                state: &state,
+                env_state: &env,
+                images: &[],
+            })
+            .unwrap();
+        let (err_norm, err) = chunk_errors(&out, &r);
+        eprintln!("environment state, {kernel:?}: max |d| {err_norm:e} / {err:e}");
+        assert!(
+            err_norm <= 1e-4 && err <= 1e-4,
+            "{kernel:?}: {err_norm} {err}"
+        );
+        // The environment state is read: another one gives another chunk.
+        let other: Vec<f32> = env.iter().map(|x| 1.0 - x).collect();
+        let moved = policy
+            .predict(&Observation {
+                state: &state,
+                env_state: &other,
+                images: &[],
+            })
+            .unwrap();
+        assert!(max_abs(moved.positions, &flat(&r["action_chunk"])) > 1e-3);
+        // Of the wrong length: refused, naming it.
+        assert!(matches!(
+            policy.predict(&Observation {
+                state: &state,
+                env_state: &env[..11],
+                images: &[],
+            }),
+            Err(ActError::Observation { what, expected: 12, actual: 11 })
+                if what == "observation.environment_state"
+        ));
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -47,6 +47,9 @@ pub const FIXTURE_2CAM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/act_f
 /// The two-camera config with a pre-norm GELU transformer (two decoder layers), MIN_MAX
 /// state and action, chunk 100.
 pub const FIXTURE_PRENORM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/act_fixture_prenorm");
+/// The small config without a camera and with a 12-value environment state
+/// (`--environment-state`).
+pub const FIXTURE_ENV: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/act_fixture_env");
 
 /// The small, paper-size and pre-norm fixtures with a tag each, for the checks that run
 /// forwards on all three; without the paper-size one when `TONAV_SKIP_FULL_SIZE=1`
@@ -169,6 +172,15 @@ pub fn reference(fixture: &str) -> Value {
     .unwrap()
 }
 
+/// A 1-D array of numbers.
+pub fn vector(v: &Value) -> Vec<f32> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap() as f32)
+        .collect()
+}
+
 pub fn flat(v: &Value) -> Vec<f32> {
     v.as_array()
         .unwrap()
@@ -215,9 +227,17 @@ pub fn observation(r: &Value) -> (Vec<f32>, Vec<f32>) {
     (state, pattern(h, w, |c, y, x| 7 * y + 3 * x + 50 * c))
 }
 
-/// The reference's raw state and one image per camera, in the fixture's camera order:
+/// The reference's environment state (`env_state`), empty where it has none.
+pub fn env_state(r: &Value) -> Vec<f32> {
+    r.get("env_state").map_or_else(Vec::new, vector)
+}
+
+/// The reference's raw state and one image per camera (none for a camera-free fixture), in the fixture's camera order:
 /// the front image, then the wrist image (`wrist_image_rule`) where there is one.
 pub fn observation_images(r: &Value) -> (Vec<f32>, Vec<Vec<f32>>) {
+    if r.get("image_hw").is_none() {
+        return (vector(&r["state"]), Vec::new());
+    }
     let (state, front) = observation(r);
     let mut images = vec![front];
     if r.get("wrist_image_rule").is_some() {
