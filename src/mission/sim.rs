@@ -25,8 +25,9 @@ use super::report::{MissionReport, PlannerKind, Stage};
 use super::{MissionConfig, MissionError};
 
 /// Demonstrations are slowed down to stay below this fraction of the joint velocity
-/// limits (see [`DemonstratorSource::limit_velocity`]).
-pub const DEMO_VELOCITY_FRACTION: f64 = 0.9;
+/// limits (see [`DemonstratorSource::limit_velocity`]); the same share as the
+/// randomised expert's ([`tonav_sim::expert::EXPERT_VELOCITY_FRACTION`]).
+pub const DEMO_VELOCITY_FRACTION: f64 = tonav_sim::expert::EXPERT_VELOCITY_FRACTION;
 
 /// One tick of the mission with the simulator's ground truth beside it.
 #[derive(Clone, Debug, PartialEq)]

@@ -42,6 +42,12 @@ use super::ik::{IkConfig, IkError, piper_inverse_kinematics};
 use super::rng::SimRng;
 use super::scenario::{PlanarPose, Scenario, TaskKind, Waypoint};
 use super::trajectory::JointTrajectory;
+
+/// The share of the joint velocity limits the expert's trajectory keeps to (90 %): where
+/// its IK asks for more, the whole trajectory is played uniformly slower. A policy
+/// trained on it then has room to overshoot before the chunk executor's velocity check
+/// (the limits themselves) refuses its chunks.
+pub const EXPERT_VELOCITY_FRACTION: f64 = 0.9;
 use super::{SimError, TaskStatus};
 
 /// Why the expert has no trajectory.
@@ -297,11 +303,23 @@ impl ExpertPlanner {
                 gripper_m: w.gripper_m,
             });
         }
-        JointTrajectory::new(out).ok_or_else(|| {
+        let trajectory = JointTrajectory::new(out).ok_or_else(|| {
             ExpertError::Sim(SimError::InvalidScenario {
                 field: "manipulation.waypoints".into(),
                 reason: "times are not strictly increasing".into(),
             })
+        })?;
+        // The IK of a moved object can ask for more than the scenario's timing allows;
+        // a policy learned from a trajectory at the velocity limits overshoots them and
+        // the chunk executor refuses its chunks.
+        let slow = trajectory.slow_down_for(
+            tonav_core::JointLimits::piper().velocity_max_rad_s(),
+            EXPERT_VELOCITY_FRACTION,
+        );
+        Ok(if slow > 1.0 {
+            trajectory.time_scaled(slow)
+        } else {
+            trajectory
         })
     }
 }

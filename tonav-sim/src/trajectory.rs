@@ -48,6 +48,50 @@ impl JointTrajectory {
         Self::new(m.waypoints.clone())
     }
 
+    /// The factor (>= 1) by which every waypoint time must be stretched so that no
+    /// joint's velocity exceeds `fraction` of `velocity_max_rad_s` (rad/s), from sampling
+    /// the trajectory every 5 ms; 1 where it already keeps to it.
+    #[must_use]
+    pub fn slow_down_for(
+        &self,
+        velocity_max_rad_s: &JointVector<PIPER_ARM_JOINTS>,
+        fraction: f64,
+    ) -> f64 {
+        let n = (self.duration_s() / 0.005).ceil() as usize;
+        let mut worst: f64 = 1.0;
+        for i in 0..=n {
+            let qd = self.sample(i as f64 * 0.005).qd_rad_s;
+            for j in 0..PIPER_ARM_JOINTS {
+                let limit = velocity_max_rad_s[j] * fraction;
+                if limit > 0.0 {
+                    worst = worst.max(qd[j].abs() / limit);
+                }
+            }
+        }
+        worst
+    }
+
+    /// The same path with every waypoint time multiplied by `factor` (> 0): its
+    /// velocities divided by `factor`.
+    #[must_use]
+    pub fn time_scaled(&self, factor: f64) -> Self {
+        let factor = if factor.is_finite() && factor > 0.0 {
+            factor
+        } else {
+            1.0
+        };
+        Self {
+            waypoints: self
+                .waypoints
+                .iter()
+                .map(|w| Waypoint {
+                    t_s: w.t_s * factor,
+                    ..w.clone()
+                })
+                .collect(),
+        }
+    }
+
     /// Time of the last waypoint, s.
     #[must_use]
     pub fn duration_s(&self) -> f64 {
@@ -91,5 +135,36 @@ impl JointTrajectory {
             qd_rad_s: (qb - qa) * dblend,
             gripper_m: a.gripper_m + (b.gripper_m - a.gripper_m) * blend,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn waypoint(t_s: f64, q0: f64) -> Waypoint {
+        Waypoint {
+            t_s,
+            q_rad: [q0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            gripper_m: 0.0,
+        }
+    }
+
+    #[test]
+    fn a_trajectory_over_the_limits_is_stretched_to_keep_to_their_share() {
+        // 1 rad in 0.2 s: a quintic blend peaks at 1.875 / 0.2 = 9.375 rad/s.
+        let fast = JointTrajectory::new(vec![waypoint(0.0, 0.0), waypoint(0.2, 1.0)]).unwrap();
+        let limits = JointVector::repeat(3.0);
+        let slow = fast.slow_down_for(&limits, 0.9);
+        assert!((slow - 9.375 / 2.7).abs() < 1e-3, "{slow}");
+        let stretched = fast.time_scaled(slow);
+        assert!((stretched.duration_s() - 0.2 * slow).abs() < 1e-12);
+        assert!(stretched.slow_down_for(&limits, 0.9) <= 1.0 + 1e-3);
+        // The same path: the end and the midpoint are where they were.
+        assert_eq!(stretched.sample(10.0).q_rad[0], 1.0);
+        assert!((stretched.sample(0.1 * slow).q_rad[0] - 0.5).abs() < 1e-12);
+        // Within the limits already: unchanged.
+        let gentle = JointTrajectory::new(vec![waypoint(0.0, 0.0), waypoint(2.0, 1.0)]).unwrap();
+        assert_eq!(gentle.slow_down_for(&limits, 0.9), 1.0);
     }
 }
