@@ -332,6 +332,17 @@ pub struct Accepted {
     pub clamped_samples: usize,
 }
 
+/// A chunk that passed [`ChunkExecutor::submit`]'s checks.
+struct Validated<const N: usize, const H: usize> {
+    /// Its copy clamped to the position range and the number of clamped samples; `None`
+    /// if nothing was clamped.
+    clamped: Option<(ActionVelocityChunk<N, H>, usize)>,
+    /// Its velocities (predicted or derived), rad/s, clamped alike.
+    velocity: [JointVector<N>; H],
+    /// Whole chunk steps between its stamp and `now`.
+    skipped: usize,
+}
+
 /// The executing plan: ensembled samples on a regular time grid.
 #[derive(Clone, Copy, Debug)]
 struct Plan<const N: usize, const H: usize> {
@@ -660,7 +671,11 @@ impl<const N: usize, const H: usize> ChunkExecutor<N, H> {
     ) -> Result<Accepted, ChunkRejection> {
         let current = self.reference(now);
         match self.validate(chunk, velocities, now, &current.position_rad) {
-            Ok((clamped, chunk_velocity, skipped)) => {
+            Ok(Validated {
+                clamped,
+                velocity: chunk_velocity,
+                skipped,
+            }) => {
                 let clamped_samples = clamped.as_ref().map_or(0, |(_, n)| *n);
                 let chunk = clamped.as_ref().map_or(chunk, |(c, _)| c);
                 let ensembled = self.merge(chunk, &chunk_velocity, skipped, now);
@@ -688,25 +703,14 @@ impl<const N: usize, const H: usize> ChunkExecutor<N, H> {
         }
     }
 
-    /// Checks a chunk; on success returns its copy clamped to the position range with
-    /// the number of clamped samples (`None` if nothing was clamped), its velocities
-    /// (predicted or derived, clamped alike) and the number of whole steps between its
-    /// stamp and `now`.
-    #[allow(clippy::type_complexity)]
+    /// Checks a chunk; on success returns what [`Validated`] holds.
     fn validate(
         &self,
         chunk: &ActionVelocityChunk<N, H>,
         velocities: ChunkVelocities,
         now: Timestamp,
         current: &JointVector<N>,
-    ) -> Result<
-        (
-            Option<(ActionVelocityChunk<N, H>, usize)>,
-            [JointVector<N>; H],
-            usize,
-        ),
-        ChunkRejection,
-    > {
+    ) -> Result<Validated<N, H>, ChunkRejection> {
         let samples = chunk.as_slice();
         let len = samples.len();
         if len == 0 {
@@ -821,7 +825,11 @@ impl<const N: usize, const H: usize> ChunkExecutor<N, H> {
                 });
             }
         }
-        Ok((clamped, velocity, skipped))
+        Ok(Validated {
+            clamped,
+            velocity,
+            skipped,
+        })
     }
 
     /// Merges a validated chunk into the plan; returns whether it was ensembled.
