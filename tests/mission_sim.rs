@@ -247,6 +247,7 @@ fn a_configuration_file_written_by_0_1_still_reads_and_means_the_same() {
             "range_m = 2.0",
             "back_off_m = 0.25",
             "resume_margin_m = 0.4",
+            "limit_margin_rad = 0.05",
         ]
     );
 }
