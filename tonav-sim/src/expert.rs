@@ -729,9 +729,17 @@ mod tests {
                     &initial_status(&s),
                 )
                 .unwrap_or_else(|e| panic!("{name}: {e}"));
+            // Where the scenario's timing is over EXPERT_VELOCITY_FRACTION of the
+            // limits (the toilet lid) the same path is played uniformly slower.
+            let limits = tonav_core::JointLimits::piper();
+            let within = traj.slow_down_for(limits.velocity_max_rad_s(), EXPERT_VELOCITY_FRACTION);
+            assert!(within <= 1.0 + 1e-3, "{name}: {within}");
+            let nominal_s = s.manipulation.waypoints.last().map_or(0.0, |w| w.t_s);
+            let stretch = traj.duration_s() / nominal_s;
+            assert!(stretch >= 1.0, "{name}: {stretch}");
             for w in &s.manipulation.waypoints {
                 let want = piper_forward_kinematics(&JointVector::from(w.q_rad))[6];
-                let got = piper_forward_kinematics(&traj.sample(w.t_s).q_rad)[6];
+                let got = piper_forward_kinematics(&traj.sample(w.t_s * stretch).q_rad)[6];
                 let d = (want.translation.vector - got.translation.vector).norm();
                 assert!(d < 2e-3, "{name} t = {}: {d} m", w.t_s);
             }
