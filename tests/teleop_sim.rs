@@ -96,9 +96,20 @@ fn a_recorded_episode_reads_back_with_consistent_velocity_labels() {
     let e = d.read_episode(0).unwrap();
     assert_eq!(e.task, scenario.task.instruction);
     assert_eq!(e.frames.len() as u64, frames);
-    for w in e.frames.windows(2) {
-        assert!(w[1].timestamp_s > w[0].timestamp_s);
+    // One frame per recording period of the samples' clock, none skipped: a recorder
+    // thread that ran late caught up from the queued samples.
+    for (k, f) in e.frames.iter().enumerate() {
+        assert!(
+            (f.timestamp_s - k as f64 / 30.0).abs() < 1e-6,
+            "frame {k}: {}",
+            f.timestamp_s
+        );
     }
+    let control_s = ep.stats.ticks as f64 / TeleopConfig::coupled().control_rate_hz;
+    assert!(
+        (frames as f64 - control_s * 30.0).abs() <= 2.0,
+        "{frames} frames over {control_s} s of control samples"
+    );
     for f in &e.frames {
         assert_eq!(f.state().unwrap().len(), 7);
         let img = f

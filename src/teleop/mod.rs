@@ -10,7 +10,10 @@
 //! - [`run_session`] runs it at 220 Hz on a [`tonav_hw::FixedRateLoop`] thread and, on
 //!   a second 30 Hz loop thread, records frames (camera image, follower reached
 //!   positions, master command and velocity) into a LeRobot dataset. The two loops
-//!   share only a [`tonav_hw::latest`] channel: the recorder never blocks control.
+//!   share only a bounded queue of control samples that control never waits on; the
+//!   recorder writes one frame per recording period of the samples' clock from it, so a
+//!   recorder thread that runs late catches up instead of leaving gaps in the
+//!   dataset's timeline.
 //! - [`TeleopStats`] summarises a session: tracking lag (cross-correlation peak), RMS
 //!   tracking error per joint, loop timing.
 //! - [`sim`] drives a simulated master with a scripted operator (feature `sim`).
@@ -29,11 +32,11 @@ use tonav_control::{
     ImpedanceController, ImpedanceGains, ImpedanceReference, MitRanges, VelocityReference,
     VelocityReferenceConfig,
 };
-use tonav_core::{JointLimits, JointVector, PIPER_ARM_JOINTS, Timestamp};
+use tonav_core::{JointLimits, JointVector, PIPER_ARM_JOINTS, TimeDelta, Timestamp};
 use tonav_dataset::{DatasetWriter, ENVIRONMENT_STATE, Frame, RgbFrame};
 use tonav_hw::{
-    Arm, Error as _, ErrorKind, FixedRateLoop, Gripper, GripperCommand, LatestReader, LoopConfig,
-    LoopReport, MonotonicClock, RgbdCamera, Tick, latest,
+    Arm, Error as _, ErrorKind, FixedRateLoop, Gripper, GripperCommand, LoopConfig, LoopReport,
+    MonotonicClock, RgbdCamera, Tick,
 };
 use tonav_policy::thumbnail::{THUMBNAIL_LEN, rgbd_thumbnail};
 
@@ -327,13 +330,27 @@ pub struct SessionResult<C> {
     pub recording: Option<(Recording<C>, u64)>,
     /// The error that ended the session early, if any.
     pub error: Option<TeleopError>,
+    /// Frames the recorder wrote late (catching up on queued samples): their image was
+    /// captured at least one recording period after their sample.
+    pub late_image_frames: u64,
+    /// Control samples the recorder never saw because its queue was full
+    /// ([`RECORD_QUEUE_SAMPLES`]); frames due in that time hold the next sample it saw.
+    pub samples_not_queued: u64,
 }
+
+/// Control samples queued for the recorder (about 1.2 s at 220 Hz): the longest the
+/// recorder may stall without losing a sample.
+pub const RECORD_QUEUE_SAMPLES: usize = 256;
 
 /// Runs teleoperation at `config.control_rate_hz` on a [`FixedRateLoop`] thread for at
 /// most `max_cycles` cycles (or until the world ends it), and, with a `recording`, a
-/// second loop at `config.record_rate_hz` that takes the newest control sample through a
-/// [`latest`] channel and the camera's newest frame, and appends a frame at each
-/// recording period of the samples' clock (timestamps `k / fps` from the first sample).
+/// second loop at `config.record_rate_hz` that drains the control samples from a
+/// bounded queue ([`RECORD_QUEUE_SAMPLES`]; control never waits on it) and appends a
+/// frame for every recording period of the samples' clock: frame `k` (timestamp
+/// `k / fps`) holds the first sample at or after `k / fps` from the first sample, and
+/// the camera's newest image. A recorder that runs late writes the frames it owes from
+/// the queued samples with the image it captures then, and counts them in
+/// [`SessionResult::late_image_frames`]; the timeline has no gaps.
 ///
 /// # Errors
 /// Invalid settings and loop start-up failures; errors during the run end it and are
@@ -354,7 +371,9 @@ where
 {
     let mut controller = TeleopController::new(config)?;
     let clock = MonotonicClock::new();
-    let (mut tx, rx) = latest::<TeleopSample>();
+    let (tx, rx) = std::sync::mpsc::sync_channel::<TeleopSample>(RECORD_QUEUE_SAMPLES);
+    let not_queued = Arc::new(core::sync::atomic::AtomicU64::new(0));
+    let not_queued_c = Arc::clone(&not_queued);
     let capacity = usize::try_from(max_cycles.min(1 << 22)).unwrap_or(0);
     // The log is behind a mutex that only the control thread takes until it has ended,
     // so locking it each tick never waits; a loop that stops on `max_cycles` keeps it.
@@ -378,7 +397,10 @@ where
             Ok(Some(s)) => {
                 g.0.push(s);
                 drop(g);
-                tx.publish(s);
+                // Never blocks; without a recorder the queue is disconnected.
+                if let Err(std::sync::mpsc::TrySendError::Full(_)) = tx.try_send(s) {
+                    not_queued_c.fetch_add(1, core::sync::atomic::Ordering::Relaxed);
+                }
                 ControlFlow::Continue(())
             }
             Ok(None) => ControlFlow::Break(()),
@@ -390,37 +412,46 @@ where
     })?;
     let recorder = match recording {
         Some(rec) => Some(spawn_recorder(config, rec, rx)?),
-        None => None,
+        None => {
+            drop(rx);
+            None
+        }
     };
     let control_loop = control.wait()?;
     let interrupted = matches!(
         log.lock().unwrap_or_else(PoisonError::into_inner).1,
         Some(TeleopError::Interrupted)
     );
-    let (recording, record_loop) = match recorder {
+    let (recording, record_loop, late_image_frames) = match recorder {
         Some(h) => {
-            // The recorder's own flag, not the loop's: its next step sees it, records
-            // the newest sample, hands its result over and ends the loop. Stopping the
-            // loop itself (`join`) could end it before that step ran.
+            // The recorder's own flag, not the loop's: its next step sees it, writes
+            // the frames the queued samples still owe, hands its result over and ends
+            // the loop. Stopping the loop itself (`join`) could end it before that step
+            // ran.
             h.stop.store(true, core::sync::atomic::Ordering::Release);
             let report = h.handle.wait()?;
-            let (mut rec, frames, err) = h
+            let RecorderResult {
+                mut recording,
+                frames,
+                late_image_frames,
+                error,
+            } = h
                 .result
                 .lock()
                 .unwrap_or_else(PoisonError::into_inner)
                 .take()
                 .ok_or_else(|| TeleopError::Sim("recorder ended without a result".into()))?;
             if frames > 0 && !interrupted {
-                rec.writer.finish_episode()?;
+                recording.writer.finish_episode()?;
             } else {
-                rec.writer.discard_episode();
+                recording.writer.discard_episode();
             }
-            if let Some(e) = err {
+            if let Some(e) = error {
                 return Err(e);
             }
-            (Some((rec, frames)), report)
+            (Some((recording, frames)), report, late_image_frames)
         }
-        None => (None, LoopReport::default()),
+        None => (None, LoopReport::default(), 0),
     };
     let (samples, error) = {
         let mut g = log.lock().unwrap_or_else(PoisonError::into_inner);
@@ -432,59 +463,112 @@ where
         record_loop,
         recording,
         error,
+        late_image_frames,
+        samples_not_queued: not_queued.load(core::sync::atomic::Ordering::Relaxed),
     })
 }
 
-type RecorderResult<C> = Option<(Recording<C>, u64, Option<TeleopError>)>;
+/// What the recorder thread hands back when it ends.
+struct RecorderResult<C> {
+    recording: Recording<C>,
+    frames: u64,
+    late_image_frames: u64,
+    error: Option<TeleopError>,
+}
 
 struct RecorderHandle<C> {
     handle: tonav_hw::LoopHandle,
     stop: Arc<core::sync::atomic::AtomicBool>,
-    result: Arc<Mutex<RecorderResult<C>>>,
+    result: Arc<Mutex<Option<RecorderResult<C>>>>,
+}
+
+/// The recording grid of one episode: which queued samples fill which frames.
+struct FrameGrid {
+    period_ns: f64,
+    start: Option<Timestamp>,
+    next_frame: u64,
+}
+
+impl FrameGrid {
+    fn new(fps: u32) -> Self {
+        Self {
+            period_ns: 1e9 / f64::from(fps),
+            start: None,
+            next_frame: 0,
+        }
+    }
+
+    /// How many frames `s` fills: one for each grid point at or before its stamp that
+    /// no earlier sample filled (0 while the next grid point is still ahead of it).
+    fn frames_due(&mut self, s: &TeleopSample) -> u64 {
+        let t0 = *self.start.get_or_insert(s.stamp);
+        let elapsed_ns = s.stamp.checked_since(t0).map_or(0, |d| d.as_nanos()) as f64;
+        let reached = (elapsed_ns / self.period_ns).floor() as u64 + 1;
+        let due = reached.saturating_sub(self.next_frame);
+        self.next_frame = self.next_frame.max(reached);
+        due
+    }
 }
 
 fn spawn_recorder<C: RgbdCamera + Send + 'static>(
     config: &TeleopConfig,
     mut rec: Recording<C>,
-    mut rx: LatestReader<TeleopSample>,
+    rx: std::sync::mpsc::Receiver<TeleopSample>,
 ) -> Result<RecorderHandle<C>, TeleopError> {
     rec.writer.start_episode(&rec.task)?;
     let fps = config.record_rate_hz;
-    let period_ns = 1e9 / f64::from(fps);
     let stop = Arc::new(core::sync::atomic::AtomicBool::new(false));
     let stop_c = Arc::clone(&stop);
-    let result: Arc<Mutex<RecorderResult<C>>> = Arc::new(Mutex::new(None));
+    let result: Arc<Mutex<Option<RecorderResult<C>>>> = Arc::new(Mutex::new(None));
     let result_c = Arc::clone(&result);
     let mut state = Some(rec);
-    let mut start: Option<Timestamp> = None;
-    let mut next_frame: u64 = 0;
+    let mut grid = FrameGrid::new(fps);
     let mut frames: u64 = 0;
+    let mut late_image_frames: u64 = 0;
     let mut error: Option<TeleopError> = None;
+    let mut owed: Vec<TeleopSample> = Vec::new();
+    let period = TimeDelta::from_nanos((1e9 / f64::from(fps)).round() as i64);
     let cfg = LoopConfig::at_rate("teleop-record", f64::from(fps))?;
     let handle = FixedRateLoop::spawn(cfg, MonotonicClock::new(), move |_tick| {
+        // Read the flag first: every sample queued before it was set is drained below.
         let done = stop_c.load(core::sync::atomic::Ordering::Acquire);
+        owed.clear();
+        let mut newest = None;
+        while let Ok(s) = rx.try_recv() {
+            for _ in 0..grid.frames_due(&s) {
+                owed.push(s);
+            }
+            newest = Some(s.stamp);
+        }
         if error.is_none()
             && let Some(rec) = state.as_mut()
-            && let Some((_, s)) = rx.latest()
+            && !owed.is_empty()
         {
-            let t0 = *start.get_or_insert(s.stamp);
-            let elapsed_ns = s.stamp.checked_since(t0).map_or(0, |d| d.as_nanos());
-            let due_ns = (next_frame as f64 * period_ns).round() as i64;
-            if elapsed_ns >= due_ns {
-                match record_frame(rec, &s, next_frame, fps) {
-                    Ok(()) => {
+            match capture(rec) {
+                Ok((image, environment_state)) => {
+                    for s in &owed {
+                        let f = frame(s, frames, fps, image.clone(), environment_state.clone());
+                        if let Err(e) = rec.writer.add_frame(f) {
+                            error = Some(e.into());
+                            break;
+                        }
                         frames += 1;
-                        // The first grid point at or after this sample.
-                        next_frame = (elapsed_ns as f64 / period_ns).floor() as u64 + 1;
+                        // The newest sample stands for the capture's time.
+                        let age = newest.and_then(|n| n.checked_since(s.stamp));
+                        late_image_frames += u64::from(age.is_some_and(|a| a >= period));
                     }
-                    Err(e) => error = Some(e),
                 }
+                Err(e) => error = Some(e),
             }
         }
         if done || error.is_some() {
-            if let Some(rec) = state.take() {
-                *result_c.lock().unwrap_or_else(PoisonError::into_inner) =
-                    Some((rec, frames, error.take()));
+            if let Some(recording) = state.take() {
+                *result_c.lock().unwrap_or_else(PoisonError::into_inner) = Some(RecorderResult {
+                    recording,
+                    frames,
+                    late_image_frames,
+                    error: error.take(),
+                });
             }
             return ControlFlow::Break(());
         }
@@ -497,36 +581,37 @@ fn spawn_recorder<C: RgbdCamera + Send + 'static>(
     })
 }
 
-fn record_frame<C: RgbdCamera>(
+/// The camera's newest image and, where the dataset has one, its thumbnail.
+fn capture<C: RgbdCamera>(
     rec: &mut Recording<C>,
+) -> Result<(Option<RgbFrame>, Option<Vec<f32>>), TeleopError> {
+    let Some(cam) = rec.camera.as_mut() else {
+        return Ok((None, None));
+    };
+    let frame = cam.capture().map_err(|e| TeleopError::Camera(e.kind()))?;
+    let (w, h) = frame.intrinsics.size();
+    let image = RgbFrame::new(w, h, frame.color.data().to_vec())?;
+    if !rec.writer.info().features.contains_key(ENVIRONMENT_STATE) {
+        return Ok((Some(image), None));
+    }
+    let mut t = [0.0; THUMBNAIL_LEN];
+    rgbd_thumbnail(&frame.color, &frame.depth, &mut t).map_err(|e| TeleopError::InvalidConfig {
+        what: "--thumbnail",
+        why: e.to_string(),
+    })?;
+    Ok((Some(image), Some(t.to_vec())))
+}
+
+/// Frame `frame_index` of the episode (timestamp `frame_index / fps`) from sample `s`.
+fn frame(
     s: &TeleopSample,
     frame_index: u64,
     fps: u32,
-) -> Result<(), TeleopError> {
+    image: Option<RgbFrame>,
+    environment_state: Option<Vec<f32>>,
+) -> Frame {
     let pack = |q: &JointVector<JOINTS>, g: f64| -> Vec<f32> {
         q.iter().map(|x| *x as f32).chain([g as f32]).collect()
-    };
-    let thumbnail = rec.writer.info().features.contains_key(ENVIRONMENT_STATE);
-    let (image, environment_state) = match rec.camera.as_mut() {
-        Some(cam) => {
-            let frame = cam.capture().map_err(|e| TeleopError::Camera(e.kind()))?;
-            let (w, h) = frame.intrinsics.size();
-            let image = RgbFrame::new(w, h, frame.color.data().to_vec())?;
-            let env = if thumbnail {
-                let mut t = [0.0; THUMBNAIL_LEN];
-                rgbd_thumbnail(&frame.color, &frame.depth, &mut t).map_err(|e| {
-                    TeleopError::InvalidConfig {
-                        what: "--thumbnail",
-                        why: e.to_string(),
-                    }
-                })?;
-                Some(t.to_vec())
-            } else {
-                None
-            };
-            (Some(image), env)
-        }
-        None => (None, None),
     };
     let mut f = Frame::new(
         frame_index as f64 / f64::from(fps),
@@ -536,6 +621,53 @@ fn record_frame<C: RgbdCamera>(
     );
     f.image = image;
     f.environment_state = environment_state;
-    rec.writer.add_frame(f)?;
-    Ok(())
+    f
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample_at(ns: i64) -> TeleopSample {
+        TeleopSample {
+            stamp: Timestamp::from_nanos(1_000_000_000 + ns as u64),
+            master_q_rad: JointVector::zeros(),
+            master_qd_rad_s: JointVector::zeros(),
+            follower_q_rad: JointVector::zeros(),
+            master_gripper_m: 0.0,
+            master_gripper_m_s: 0.0,
+            follower_gripper_m: 0.0,
+        }
+    }
+
+    proptest::proptest! {
+        /// However the control samples arrive (any spacing), every grid point up to
+        /// the newest sample gets exactly one frame, from the first sample at or after
+        /// it: the recorded timeline has no gaps and no repeats.
+        #[test]
+        fn every_grid_point_gets_one_frame_from_the_first_sample_after_it(
+            gaps_us in proptest::collection::vec(1u32..120_000, 1..400),
+        ) {
+            let period_ns = 1e9 / 30.0;
+            let mut grid = FrameGrid::new(30);
+            let mut t_ns = 0i64;
+            let mut filled = 0u64;
+            let mut previous: Option<i64> = None;
+            for gap in std::iter::once(0).chain(gaps_us.iter().map(|g| i64::from(*g) * 1000)) {
+                t_ns += gap;
+                let due = grid.frames_due(&sample_at(t_ns));
+                for k in filled..filled + due {
+                    let grid_ns = k as f64 * period_ns;
+                    // This sample is at or after grid point k, the previous one before it.
+                    proptest::prop_assert!(t_ns as f64 >= grid_ns.floor());
+                    if let Some(p) = previous {
+                        proptest::prop_assert!((p as f64) < grid_ns.ceil());
+                    }
+                }
+                filled += due;
+                previous = Some(t_ns);
+                proptest::prop_assert_eq!(filled, (t_ns as f64 / period_ns).floor() as u64 + 1);
+            }
+        }
+    }
 }

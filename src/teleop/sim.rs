@@ -134,6 +134,11 @@ pub struct SimEpisode {
     pub recorded: Option<(DatasetWriter, u64)>,
     /// The recording loop's timing.
     pub record_loop: tonav_hw::LoopReport,
+    /// Frames written late, with a newer image ([`super::SessionResult::late_image_frames`]).
+    pub late_image_frames: u64,
+    /// Control samples the recorder's queue had no room for
+    /// ([`super::SessionResult::samples_not_queued`]).
+    pub samples_not_queued: u64,
 }
 
 /// Runs one episode of `scenario` (seed `seed`): builds the master world (the robot at
@@ -326,6 +331,8 @@ impl EpisodeWorlds {
             success,
             recorded: result.recording.map(|(r, n)| (r.writer, n)),
             record_loop: result.record_loop,
+            late_image_frames: result.late_image_frames,
+            samples_not_queued: result.samples_not_queued,
         })
     }
 }
@@ -640,10 +647,12 @@ fn run_randomized(
             _ => 0,
         };
         out(&format!(
-            "{name}: randomised episode seed {seed} ({mode}): success {}, {frames} frames, \
-             base offset {:+.1} mm stand-off {:+.1} mm lateral {:+.2} deg, object \
+            "{name}: randomised episode seed {seed} ({mode}): success {}, {frames} frames \
+             ({} with a late image, {} samples not queued), base offset {:+.1} mm stand-off {:+.1} mm lateral {:+.2} deg, object \
              {:+.1}/{:+.1} mm {:+.2} deg, {took:.1} s",
             ep.success,
+            ep.late_image_frames,
+            ep.samples_not_queued,
             p.stand_off_m * 1e3,
             p.lateral_m * 1e3,
             p.yaw_rad.to_degrees(),
