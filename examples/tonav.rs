@@ -401,7 +401,7 @@ fn sim(m: &ArgMatches, interrupt: &AtomicBool) -> Result<bool, MissionError> {
         seed: m.get_one::<u64>("seed").copied(),
         record_trace: m.get_one::<String>("plot").is_some(),
         plan: None,
-        manipulate_from: None,
+        ..SimRunOptions::default()
     };
     let plot_dir = m.get_one::<String>("plot").map(PathBuf::from);
     // Output places are checked before anything runs: a run's results are not lost to

@@ -155,3 +155,33 @@ fn zero_seeds_and_run_errors_are_errors() {
         "{failing:?}"
     );
 }
+
+#[test]
+fn every_source_gets_the_time_the_expert_takes_on_the_draw() {
+    use tonav::sim::expert::{ExpertPlanner, RandomizationRanges, randomize};
+    let never = AtomicBool::new(false);
+    let options = EvalOptions {
+        first_seed: 2,
+        seeds: 1,
+        start: EvalStart::ReadyPose,
+    };
+    let nominal = scenario("toilet_lid.toml");
+    let report = eval("toilet_lid.toml", &options, &never);
+    let row = &report.rows[0];
+    let (drawn, params) = randomize(&nominal, 2, &RandomizationRanges::for_task(&nominal)).unwrap();
+    let expert = ExpertPlanner::new(&nominal)
+        .unwrap()
+        .trajectory_at_start(&drawn, &params.base_pose.to_pose3())
+        .unwrap();
+    let time = row.manipulation_time_s.expect("the expert plans this draw");
+    assert!(
+        (time - expert.duration_s()).abs() < 1e-9,
+        "{time} vs {}",
+        expert.duration_s()
+    );
+    // The lid's moved draws need the expert slowed below the velocity limits: longer
+    // than the scenario's own demonstration.
+    let own = tonav::mission::sim::demonstration_duration_s(&nominal).unwrap();
+    assert!(time > own, "{time} vs {own}");
+    assert!(row.duration_s >= time, "{row:?}");
+}

@@ -214,7 +214,7 @@ fn the_policy_drives_the_manipulation_stage_through_the_executor() {
         seed: Some(1),
         record_trace: true,
         plan: None,
-        manipulate_from: None,
+        ..SimRunOptions::default()
     };
     let mut lines = Vec::new();
     let run = run_scenario_with(

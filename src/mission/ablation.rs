@@ -311,7 +311,7 @@ pub fn run_cell(
         seed: Some(seed),
         record_trace: false,
         plan: None,
-        manipulate_from: None,
+        ..SimRunOptions::default()
     };
     run_scenario(&scenario, &config, &options, &mut |_, _| {}, interrupt)
 }

@@ -41,7 +41,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use serde::{Deserialize, Serialize};
 use tonav_sim::Scenario;
-use tonav_sim::expert::{EpisodeParams, RandomizationRanges, randomize};
+use tonav_sim::expert::{EpisodeParams, ExpertPlanner, RandomizationRanges, randomize};
 
 use super::sim::{SimRun, SimRunOptions};
 use super::{ChunkRejectionRecord, ManipulationSourceKind, MissionError, PoseError};
@@ -152,6 +152,11 @@ pub struct EvalRow {
     pub final_pose_error: Option<PoseError>,
     /// The run's simulated duration, s.
     pub duration_s: f64,
+    /// The manipulation time the source was given before its settle time, s: the
+    /// expert's on this draw (absent from evaluations written before it was added, and
+    /// where the expert could not plan the draw: the source's own).
+    #[serde(default)]
+    pub manipulation_time_s: Option<f64>,
     /// What was drawn.
     pub draw: EvalDraw,
 }
@@ -256,6 +261,8 @@ pub fn evaluate(
         return Err(MissionError::config("seeds", "at least one seed"));
     }
     let ranges = RandomizationRanges::for_task(nominal);
+    let planner = ExpertPlanner::new(nominal)
+        .map_err(|e| MissionError::config("manipulation.waypoints", e.to_string()))?;
     let mut rows = Vec::new();
     let mut source = None;
     let mut interrupted = false;
@@ -268,9 +275,16 @@ pub fn evaluate(
         let seed = options.first_seed.saturating_add(i);
         let (scenario, params) = randomize(nominal, seed, &ranges)
             .map_err(|e| MissionError::config("randomization", e.to_string()))?;
+        // Every source gets the time the randomised expert takes on this draw (the
+        // demonstrations' pace); a draw it cannot plan keeps the source's own.
+        let manipulation_time_s = planner
+            .trajectory_at_start(&scenario, &params.base_pose.to_pose3())
+            .ok()
+            .map(|t| t.duration_s());
         let sim_options = SimRunOptions {
             seed: Some(seed),
             manipulate_from: (options.start == EvalStart::ReadyPose).then_some(params.base_pose),
+            manipulation_time_s,
             ..SimRunOptions::default()
         };
         let done = run(&scenario, &sim_options)?;
@@ -295,6 +309,7 @@ pub fn evaluate(
             first_rejection: m.first_rejection.clone(),
             final_pose_error: report.final_pose_error,
             duration_s: report.duration_s,
+            manipulation_time_s,
             draw: EvalDraw::from(&params),
         };
         progress(&format!(
@@ -418,6 +433,7 @@ mod tests {
             chunk_samples_clamped: 0,
             final_pose_error: None,
             duration_s: 1.0,
+            manipulation_time_s: None,
             draw: EvalDraw {
                 stand_off_m: 0.0,
                 lateral_m: 0.0,

@@ -14,7 +14,7 @@
 
 use std::sync::atomic::AtomicBool;
 
-use tonav_core::Pose3;
+use tonav_core::{JointState, PIPER_ARM_JOINTS, Pose3, Timestamp};
 /// The simulator's pacer (defined in `tonav-sim`).
 pub use tonav_sim::SimPacer;
 use tonav_sim::{GroundTruth, JointTrajectory, PlanarPose, Scenario, Sim, SimError, TaskKind};
@@ -125,6 +125,40 @@ pub struct SimRunOptions {
     /// starts with the manipulation ([`MissionStart::Manipulate`]), as `tonav eval` does
     /// from a pose drawn around the manipulation-ready pose. `None`: the whole mission.
     pub manipulate_from: Option<PlanarPose>,
+    /// How long the manipulation runs before its settle time, s, whatever the chunk
+    /// source's own [`ChunkSource::duration_s`]: `tonav eval` gives every source the
+    /// time the expert takes on the drawn episode. `None`: the source's.
+    pub manipulation_time_s: Option<f64>,
+}
+
+/// A chunk source run for a set time instead of its own.
+struct Timed<'a> {
+    source: &'a mut dyn ChunkSource,
+    duration_s: f64,
+}
+
+impl ChunkSource for Timed<'_> {
+    fn kind(&self) -> super::ManipulationSourceKind {
+        self.source.kind()
+    }
+
+    fn duration_s(&self) -> f64 {
+        self.duration_s
+    }
+
+    fn next_chunk(
+        &mut self,
+        stamp: Timestamp,
+        t_s: f64,
+        state: &JointState<PIPER_ARM_JOINTS>,
+        frame: Option<&tonav_hw::RgbdFrame<'_>>,
+    ) -> Result<Option<super::devices::ArmChunk>, MissionError> {
+        self.source.next_chunk(stamp, t_s, state, frame)
+    }
+
+    fn needs_frames(&self) -> bool {
+        self.source.needs_frames()
+    }
 }
 
 /// A finished simulated run.
@@ -272,6 +306,20 @@ pub fn run_scenario_with(
             demo = demonstrator(&scenario, progress)?;
             &mut demo
         }
+    };
+    let mut timed;
+    let source: &mut dyn ChunkSource = match options.manipulation_time_s {
+        Some(t) if !(t.is_finite() && t >= 0.0) => {
+            return Err(MissionError::config(
+                "manipulation_time_s",
+                format!("must be finite and >= 0, got {t}"),
+            ));
+        }
+        Some(duration_s) => {
+            timed = Timed { source, duration_s };
+            &mut timed
+        }
+        None => source,
     };
     let task = scenario_task(&scenario, options);
     let report = run_mission(

@@ -27,7 +27,7 @@ pub fn run_mission(scenario: &Scenario, config: &MissionConfig, seed: u64, recor
         seed: Some(seed),
         record_trace: record,
         plan: None,
-        manipulate_from: None,
+        ..SimRunOptions::default()
     };
     let mut lines = Vec::new();
     let run = run_scenario(

@@ -43,11 +43,13 @@ use super::rng::SimRng;
 use super::scenario::{PlanarPose, Scenario, TaskKind, Waypoint};
 use super::trajectory::JointTrajectory;
 
-/// The share of the joint velocity limits the expert's trajectory keeps to (90 %): where
+/// The share of the joint velocity limits the expert's trajectory keeps to (60 %): where
 /// its IK asks for more, the whole trajectory is played uniformly slower. A policy
 /// trained on it then has room to overshoot before the chunk executor's velocity check
-/// (the limits themselves) refuses its chunks.
-pub const EXPERT_VELOCITY_FRACTION: f64 = 0.9;
+/// (the limits themselves) refuses its chunks: a policy trained on a toilet-lid expert
+/// at 90 % of the limits had 59 % of its chunks refused for steps above them. The
+/// drawer's and the lamp's experts peak near 55 % and are not slowed.
+pub const EXPERT_VELOCITY_FRACTION: f64 = 0.6;
 use super::{SimError, TaskStatus};
 
 /// Why the expert has no trajectory.
@@ -246,6 +248,20 @@ impl ExpertPlanner {
         let via = index + 1 < contact_index(self.task);
         let k = if via { VIA_MISS_FACTOR } else { 1.0 };
         position_m <= k * ACCEPTED_MISS_M && orientation_rad <= k * ACCEPTED_MISS_RAD
+    }
+
+    /// As [`ExpertPlanner::trajectory`] for a world of `scenario` not built yet: the
+    /// base at `world_from_base` and the object as it starts (a lid open past vertical
+    /// on its stop). `tonav eval` gives a policy the time this takes.
+    ///
+    /// # Errors
+    /// [`ExpertError::Unreachable`].
+    pub fn trajectory_at_start(
+        &self,
+        scenario: &Scenario,
+        world_from_base: &Pose3,
+    ) -> Result<JointTrajectory, ExpertError> {
+        self.trajectory_from(scenario, world_from_base, &initial_status(scenario))
     }
 
     /// As [`ExpertPlanner::trajectory`], from a scenario, a base pose and a joint
