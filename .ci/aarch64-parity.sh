@@ -87,8 +87,10 @@ PARITY_TESTS=(
 # The bf16 parity and the allocation count run on the small and pre-norm fixtures only
 # (TONAV_SKIP_FULL_SIZE=1): the allocation count alone would run two dozen paper-size
 # forwards. The paper-size network's f32 parity (full_size_checkpoint_matches_lerobot_
-# within_1e4, NEON and faer, one and two threads) still runs here.
-export TONAV_SKIP_FULL_SIZE=1
+# within_1e4) still runs here, on the NEON kernel with its worker only
+# (TONAV_FULL_SIZE_ONE=1): faer's and the one-thread configurations of it took minutes
+# more under emulation (the step took 7.5 min with them) and run on x86-64.
+export TONAV_SKIP_FULL_SIZE=1 TONAV_FULL_SIZE_ONE=1
 
 # Release builds: the full-size forwards (dozens of them, in the parity and allocation
 # tests) take tens of seconds each under emulation at the test profile's opt-level 1.

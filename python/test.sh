@@ -61,11 +61,12 @@ if [ "$(cat "$HASH_FILE" 2>/dev/null || true)" != "$HASH" ] \
 fi
 
 # The binaries the tests drive (tonav, act), from the current sources, in the profile
-# `cargo test` builds with: after `cargo test --workspace --all-features` this only links
+# `cargo test` builds with and the same packages and features as README.md's test command
+# (tonav-dora left out: it would build the dora crates here): after it this only links
 # the examples (seconds). Skipped when TONAV_BIN and TONAV_ACT_BIN name binaries.
 if [ -z "${TONAV_BIN:-}" ] || [ -z "${TONAV_ACT_BIN:-}" ]; then
-    echo "python/test.sh: building the examples the tests run (cargo build --profile test --examples)"
-    cargo build --profile test --workspace --all-features --examples
+    echo "python/test.sh: building the examples the tests run (cargo build --profile test --workspace --all-features --exclude tonav-dora --examples)"
+    cargo build --profile test --workspace --all-features --exclude tonav-dora --examples
 fi
 
 exec "$VPY" -m pytest "$PLUGIN/tests" "$@"

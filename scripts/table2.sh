@@ -42,7 +42,8 @@
 # OUT/<task>/trace-<policy>-<mode>/ (joint traces), OUT/table2.csv (one row per task,
 # policy and mode), OUT/table2.md (Table II's shape, scripts/table2_summary.py) and
 # OUT/fig8_drawer_joints.png. Existing datasets and finished
-# training runs are reused, so an interrupted run resumes where it stopped.
+# training runs are reused, so an interrupted run resumes where it stopped; a run over
+# some TASKS keeps the CSV rows of the other tasks already in OUT.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -85,7 +86,16 @@ if [ "$OBSERVATION" = thumbnail ]; then
 fi
 mkdir -p "$OUT"
 CSV="$OUT/table2.csv"
-echo "task,policy,demonstrations,episodes,steps,seeds,success,successes,contact_losses,mean_rms_jerk_rad_s3,mean_tracking_rms_rad,chunks_rejected,chunks_submitted,train_s,eval_s,observation" >"$CSV"
+header="task,policy,demonstrations,episodes,steps,seeds,success,successes,contact_losses,mean_rms_jerk_rad_s3,mean_tracking_rms_rad,chunks_rejected,chunks_submitted,train_s,eval_s,observation"
+# A run over some tasks keeps the other tasks' rows of an earlier run into the same OUT.
+kept=""
+if [ -f "$CSV" ]; then
+    kept="$(tail -n +2 "$CSV" | grep -v -E "^($(echo "$TASKS" | tr ' ' '|')),")" || true
+fi
+{
+    echo "$header"
+    [ -z "$kept" ] || echo "$kept"
+} >"$CSV"
 
 for task in $TASKS; do
     for mode in coupled position_only; do

@@ -493,9 +493,20 @@ fn full_size_checkpoint_matches_lerobot_within_1e4() {
     let (state, img) = observation(&r);
     // The configurations of the engine: each matrix kernel this CPU has (AVX-512, AVX2,
     // faer's), on the calling thread with its worker and on the calling thread alone.
-    for kernel in available_kernels() {
+    // Under emulation, where one paper-size forward takes minutes, TONAV_FULL_SIZE_ONE=1
+    // (.ci/aarch64-parity.sh) keeps the first: the architecture's own kernel (NEON on
+    // aarch64) with its worker.
+    let one = std::env::var("TONAV_FULL_SIZE_ONE").is_ok_and(|v| v == "1");
+    let mut kernels = available_kernels();
+    let mut thread_counts = vec![2, 1];
+    if one {
+        kernels.truncate(1);
+        thread_counts.truncate(1);
+        eprintln!("TONAV_FULL_SIZE_ONE=1: only {kernels:?} with 2 threads");
+    }
+    for kernel in kernels {
         let mut policy = load_kernel(&dir, kernel);
-        for threads in [2, 1] {
+        for &threads in &thread_counts {
             policy.set_threads(threads).unwrap();
             let out = policy
                 .predict(&Observation {
