@@ -20,11 +20,17 @@
 //! kinematics ([`piper_inverse_kinematics`], seeded with the scenario's joint waypoint
 //! and then the previous solution) in the arm base frame of that base pose, giving a
 //! [`JointTrajectory`] with the scenario's timing. A waypoint whose exact pose a joint
-//! limit keeps out of reach (several of the scenarios' waypoints sit at joint 3's limit)
-//! takes the nearest pose within the limits if that misses by at most
-//! [`ACCEPTED_MISS_M`] / [`ACCEPTED_MISS_RAD`] ([`VIA_MISS_FACTOR`] times that for via
-//! points of the reach); otherwise the episode has no trajectory. The first waypoint (the folded arm the
-//! episode starts in) is kept in joint space.
+//! limit keeps out of reach takes the nearest pose within the limits if that misses by
+//! at most [`ACCEPTED_MISS_M`] / [`ACCEPTED_MISS_RAD`] ([`VIA_MISS_FACTOR`] times that
+//! for via points of the reach); otherwise the episode has no trajectory. The first
+//! waypoint (the folded arm the episode starts in) is kept in joint space, and so is,
+//! relative to its nearest solved waypoint, every waypoint the scenario puts within
+//! [`LIMIT_BOUND_RAD`] of a joint limit (the drawer's and the lamp's reach with the elbow
+//! straight, the lid's approach with joint 5 at its limit): solved by IK, the arm at the
+//! edge of its workspace reached a moved target with its wrist, in a posture that
+//! changed from draw to draw. Where the plan asks for more than
+//! [`EXPERT_VELOCITY_FRACTION`] of the joint velocity limits, it is played uniformly
+//! slower.
 //!
 //! # Randomisation
 //! [`randomize`] draws, from an episode seed (reproducibly), the object's pose offset
@@ -155,6 +161,10 @@ pub fn contact_index(task: TaskKind) -> usize {
 pub const ACCEPTED_MISS_M: f64 = 0.025;
 /// The largest orientation miss accepted with it, rad.
 pub const ACCEPTED_MISS_RAD: f64 = 0.25;
+/// A scenario waypoint with a joint this close to a limit (rad) is not solved by IK
+/// for a moved object: it keeps the scenario's joints relative to its nearest solved
+/// waypoint (see [`ExpertPlanner::trajectory_from`]).
+pub const LIMIT_BOUND_RAD: f64 = 0.05;
 /// How many times [`ACCEPTED_MISS_M`] and [`ACCEPTED_MISS_RAD`] a via point of the reach
 /// (a waypoint before the one just ahead of contact) may miss by.
 pub const VIA_MISS_FACTOR: f64 = 2.5;
@@ -241,6 +251,37 @@ impl ExpertPlanner {
         )
     }
 
+    /// Waypoint `index`'s joints for the arm-base `target`: by IK from the scenario's
+    /// joints, else from the previous waypoint's; a pose a joint limit keeps out of
+    /// reach by little gives the nearest within the limits.
+    fn solve(
+        &self,
+        index: usize,
+        target: &Pose3,
+        w: &Waypoint,
+        previous: Option<JointVector<PIPER_ARM_JOINTS>>,
+    ) -> Result<JointVector<PIPER_ARM_JOINTS>, ExpertError> {
+        let seed = JointVector::from(w.q_rad);
+        let solved =
+            piper_inverse_kinematics(target, &seed, &self.ik).or_else(|e| match previous {
+                Some(p) => piper_inverse_kinematics(target, &p, &self.ik),
+                None => Err(e),
+            });
+        match solved {
+            Ok(q) => Ok(q),
+            // The pushes go 5-6 cm past the surfaces, so a short miss still makes
+            // contact.
+            Err(IkError::Unreachable {
+                position_error_m,
+                orientation_error_rad,
+                best_q_rad,
+            }) if self.miss_accepted(index, position_error_m, orientation_error_rad) => {
+                Ok(JointVector::from(best_q_rad))
+            }
+            Err(source) => Err(ExpertError::Unreachable { index, source }),
+        }
+    }
+
     /// Whether waypoint `index` may miss its pose by this much. Via points of the reach
     /// (before the stand-off just ahead of contact) only shape the path, so they may
     /// miss by more.
@@ -277,42 +318,54 @@ impl ExpertPlanner {
     ) -> Result<JointTrajectory, ExpertError> {
         let frames = task_frames(scenario, status);
         let base_inv = arm_base(scenario, world_from_base).inverse();
-        let mut out = Vec::with_capacity(self.waypoints.len());
+        let limits = tonav_core::JointLimits::piper();
+        let bound = |w: &Waypoint| {
+            (0..PIPER_ARM_JOINTS).any(|k| {
+                w.q_rad[k] - limits.position_min_rad()[k] < LIMIT_BOUND_RAD
+                    || limits.position_max_rad()[k] - w.q_rad[k] < LIMIT_BOUND_RAD
+            })
+        };
+        // Waypoints 1.. not at a joint limit in the scenario, by IK; the start as it is.
+        let mut solved: Vec<Option<JointVector<PIPER_ARM_JOINTS>>> = Vec::new();
         let mut previous: Option<JointVector<PIPER_ARM_JOINTS>> = None;
         for (i, (w, tcp)) in self.waypoints.iter().zip(&self.tcp_in_frame).enumerate() {
-            let q = if i == 0 {
-                JointVector::from(w.q_rad)
+            if i == 0 {
+                solved.push(Some(JointVector::from(w.q_rad)));
+                continue;
+            }
+            if bound(w) {
+                solved.push(None);
+                continue;
+            }
+            let frame = if i < contact_index(self.task) {
+                frames.part
             } else {
-                let frame = if i < contact_index(self.task) {
-                    frames.part
-                } else {
-                    frames.joint
-                };
-                let target = base_inv * frame * tcp;
-                let seed = JointVector::from(w.q_rad);
-                let solved =
-                    piper_inverse_kinematics(&target, &seed, &self.ik).or_else(
-                        |e| match previous {
-                            Some(p) => piper_inverse_kinematics(&target, &p, &self.ik),
-                            None => Err(e),
-                        },
-                    );
-                match solved {
-                    Ok(q) => q,
-                    // A joint limit keeps the exact pose out of reach: the nearest pose
-                    // within the limits, if it misses by little (the pushes go 5-6 cm
-                    // past the surfaces, so a short miss still makes contact).
-                    Err(IkError::Unreachable {
-                        position_error_m,
-                        orientation_error_rad,
-                        best_q_rad,
-                    }) if self.miss_accepted(i, position_error_m, orientation_error_rad) => {
-                        JointVector::from(best_q_rad)
+                frames.joint
+            };
+            let q = self.solve(i, &(base_inv * frame * tcp), w, previous)?;
+            previous = Some(q);
+            solved.push(Some(q));
+        }
+        // A waypoint at a joint limit in the scenario (the lamp's and the drawer's
+        // reach, the elbow straight) keeps the scenario's joints relative to the nearest
+        // solved waypoint after it (else before it): by IK, the arm at the edge of its
+        // workspace reached a moved target with its wrist, in a posture that changed
+        // from draw to draw (joint 1 within ±0.85 rad of the scenario's at the lamp's
+        // stand-off), which no policy could learn from what it sees.
+        let nominal = |j: usize| JointVector::from(self.waypoints[j].q_rad);
+        let mut out = Vec::with_capacity(self.waypoints.len());
+        for (i, w) in self.waypoints.iter().enumerate() {
+            let q = match solved[i] {
+                Some(q) => q,
+                None => {
+                    let after = (i + 1..solved.len()).find(|j| solved[*j].is_some() && *j > 0);
+                    let before = (1..i).rev().find(|j| solved[*j].is_some());
+                    match after.or(before).and_then(|j| solved[j].map(|q| (j, q))) {
+                        Some((j, qj)) => clamp_to(&(nominal(i) + (qj - nominal(j))), &limits),
+                        None => JointVector::from(w.q_rad),
                     }
-                    Err(source) => return Err(ExpertError::Unreachable { index: i, source }),
                 }
             };
-            previous = Some(q);
             out.push(Waypoint {
                 t_s: w.t_s,
                 q_rad: core::array::from_fn(|k| q[k]),
@@ -338,6 +391,14 @@ impl ExpertPlanner {
             trajectory
         })
     }
+}
+
+fn clamp_to(
+    q: &JointVector<PIPER_ARM_JOINTS>,
+    limits: &tonav_core::JointLimits<PIPER_ARM_JOINTS>,
+) -> JointVector<PIPER_ARM_JOINTS> {
+    let (lo, hi) = (limits.position_min_rad(), limits.position_max_rad());
+    JointVector::from(core::array::from_fn(|i| q[i].clamp(lo[i], hi[i])))
 }
 
 /// The joint state a freshly built world of `scenario` starts in (the drawer at its
@@ -759,6 +820,58 @@ mod tests {
                 let d = (want.translation.vector - got.translation.vector).norm();
                 assert!(d < 2e-3, "{name} t = {}: {d} m", w.t_s);
             }
+        }
+    }
+
+    /// The demonstrated motion changes with the draw as little as its geometry asks. A
+    /// waypoint at a joint limit in the scenario moves with its nearest solved waypoint
+    /// (the lamp's stand-off with its press), and no joint strays far from the
+    /// scenario's: 0.58 rad at most here, where by IK at the limit-bound waypoints the
+    /// lamp's joint 4 strayed 1.25 rad and its joint 1 0.85.
+    #[test]
+    fn plans_keep_the_scenario_posture_over_the_draws() {
+        for name in ["drawer", "lamp", "toilet_lid"] {
+            let s = scenario(name);
+            let planner = ExpertPlanner::new(&s).unwrap_or_else(|e| panic!("{name}: {e}"));
+            let ranges = RandomizationRanges::for_task(&s);
+            let nominal = &s.manipulation.waypoints;
+            let nominal_s = nominal.last().map_or(1.0, |w| w.t_s);
+            let mut worst: f64 = 0.0;
+            for seed in 0..40 {
+                let (drawn, p) = randomize(&s, seed, &ranges).unwrap_or_else(|e| panic!("{e}"));
+                let traj = planner
+                    .trajectory_at_start(&drawn, &p.base_pose.to_pose3())
+                    .unwrap_or_else(|e| panic!("{name} seed {seed}: {e}"));
+                let stretch = traj.duration_s() / nominal_s;
+                let change = |i: usize| {
+                    let q = traj.sample(nominal[i].t_s * stretch).q_rad;
+                    JointVector::<PIPER_ARM_JOINTS>::from(core::array::from_fn(|j| {
+                        q[j] - nominal[i].q_rad[j]
+                    }))
+                };
+                for i in 1..nominal.len() {
+                    worst = worst.max(change(i).amax());
+                }
+                if name == "lamp" {
+                    // The stand-off (joint 3 at its limit) moves as the press does, but
+                    // for the joints the limits clamp.
+                    let limits = tonav_core::JointLimits::piper();
+                    let q1 = traj.sample(nominal[1].t_s * stretch).q_rad;
+                    let (c1, c2) = (change(1), change(2));
+                    for j in 0..PIPER_ARM_JOINTS {
+                        let inside = q1[j] > limits.position_min_rad()[j]
+                            && q1[j] < limits.position_max_rad()[j];
+                        assert!(
+                            !inside || (c1[j] - c2[j]).abs() < 1e-9,
+                            "seed {seed} joint {j}"
+                        );
+                    }
+                }
+            }
+            eprintln!(
+                "{name}: largest joint change from the scenario's over 40 draws {worst:.3} rad"
+            );
+            assert!(worst < 0.65, "{name}: {worst}");
         }
     }
 
