@@ -43,7 +43,7 @@
 # policy and mode), OUT/table2.md (Table II's shape, scripts/table2_summary.py) and
 # OUT/fig8_drawer_joints.png. Existing datasets and finished
 # training runs are reused, so an interrupted run resumes where it stopped; a run over
-# some TASKS keeps the CSV rows of the other tasks already in OUT.
+# some TASKS or VARIANTS keeps the CSV rows of the other cells already in OUT.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -87,10 +87,17 @@ fi
 mkdir -p "$OUT"
 CSV="$OUT/table2.csv"
 header="task,policy,demonstrations,episodes,steps,seeds,success,successes,contact_losses,mean_rms_jerk_rad_s3,mean_tracking_rms_rad,chunks_rejected,chunks_submitted,train_s,eval_s,observation"
-# A run over some tasks keeps the other tasks' rows of an earlier run into the same OUT.
+# A run over some tasks or variants keeps the other rows of an earlier run into the same
+# OUT: only the cells it runs are written anew.
+cells=()
+for task in $TASKS; do
+    for variant in $VARIANTS; do
+        cells+=("^$task,${variant%%:*},${variant##*:},")
+    done
+done
 kept=""
 if [ -f "$CSV" ]; then
-    kept="$(tail -n +2 "$CSV" | grep -v -E "^($(echo "$TASKS" | tr ' ' '|')),")" || true
+    kept="$(tail -n +2 "$CSV" | grep -v -E "$(IFS='|'; echo "${cells[*]}")")" || true
 fi
 {
     echo "$header"
