@@ -44,7 +44,7 @@ use tonav_core::nalgebra::{Translation3, UnitQuaternion, Vector3};
 use tonav_core::{JointVector, PIPER_ARM_JOINTS, Pose3};
 
 use super::arm::piper_forward_kinematics;
-use super::ik::{IkConfig, IkError, piper_inverse_kinematics};
+use super::ik::{IkConfig, IkError, clamp, piper_inverse_kinematics};
 use super::rng::SimRng;
 use super::scenario::{PlanarPose, Scenario, TaskKind, Waypoint};
 use super::trajectory::JointTrajectory;
@@ -361,7 +361,7 @@ impl ExpertPlanner {
                     let after = (i + 1..solved.len()).find(|j| solved[*j].is_some() && *j > 0);
                     let before = (1..i).rev().find(|j| solved[*j].is_some());
                     match after.or(before).and_then(|j| solved[j].map(|q| (j, q))) {
-                        Some((j, qj)) => clamp_to(&(nominal(i) + (qj - nominal(j))), &limits),
+                        Some((j, qj)) => clamp(&(nominal(i) + (qj - nominal(j))), &limits),
                         None => JointVector::from(w.q_rad),
                     }
                 }
@@ -391,14 +391,6 @@ impl ExpertPlanner {
             trajectory
         })
     }
-}
-
-fn clamp_to(
-    q: &JointVector<PIPER_ARM_JOINTS>,
-    limits: &tonav_core::JointLimits<PIPER_ARM_JOINTS>,
-) -> JointVector<PIPER_ARM_JOINTS> {
-    let (lo, hi) = (limits.position_min_rad(), limits.position_max_rad());
-    JointVector::from(core::array::from_fn(|i| q[i].clamp(lo[i], hi[i])))
 }
 
 /// The joint state a freshly built world of `scenario` starts in (the drawer at its

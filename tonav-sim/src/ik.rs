@@ -116,7 +116,8 @@ fn jacobian(frames: &[Pose3; 7]) -> SMatrix<f64, 6, PIPER_ARM_JOINTS> {
     j
 }
 
-fn clamp(
+/// `q` with each joint clamped into `limits`.
+pub(crate) fn clamp(
     q: &JointVector<PIPER_ARM_JOINTS>,
     limits: &JointLimits<PIPER_ARM_JOINTS>,
 ) -> JointVector<PIPER_ARM_JOINTS> {
