@@ -358,11 +358,13 @@ impl ExpertPlanner {
             let q = match solved[i] {
                 Some(q) => q,
                 None => {
-                    let after = (i + 1..solved.len()).find(|j| solved[*j].is_some() && *j > 0);
-                    let before = (1..i).rev().find(|j| solved[*j].is_some());
-                    match after.or(before).and_then(|j| solved[j].map(|q| (j, q))) {
+                    // The start (waypoint 0) is never the reference: it is not solved.
+                    let nearest = (i + 1..solved.len())
+                        .chain((1..i).rev())
+                        .find_map(|j| solved[j].map(|qj| (j, qj)));
+                    match nearest {
                         Some((j, qj)) => clamp(&(nominal(i) + (qj - nominal(j))), &limits),
-                        None => JointVector::from(w.q_rad),
+                        None => nominal(i),
                     }
                 }
             };
