@@ -140,8 +140,6 @@ pub trait ChunkSource {
 pub struct DemonstratorSource<F> {
     sample: F,
     duration_s: f64,
-    /// Playback slow-down: the demonstration's time runs `1 / time_scale` as fast.
-    time_scale: f64,
 }
 
 impl<F> core::fmt::Debug for DemonstratorSource<F> {
@@ -167,36 +165,7 @@ where
                 format!("must be finite and >= 0, got {duration_s}"),
             ));
         }
-        Ok(Self {
-            sample,
-            duration_s,
-            time_scale: 1.0,
-        })
-    }
-
-    /// Slows the playback down uniformly, if needed, so that no joint's velocity
-    /// exceeds `fraction` of `velocity_max_rad_s` (rad/s): the chunk executor rejects
-    /// chunks beyond the joint velocity limits, and a demonstrator made without them in
-    /// mind would otherwise never move. Returns the slow-down factor (1 = unchanged),
-    /// from sampling the trajectory every 5 ms.
-    pub fn limit_velocity(
-        &mut self,
-        velocity_max_rad_s: &JointVector<PIPER_ARM_JOINTS>,
-        fraction: f64,
-    ) -> f64 {
-        let mut worst: f64 = 0.0;
-        let n = (self.duration_s / 0.005).ceil() as usize;
-        for i in 0..=n {
-            let (_, qd) = (self.sample)(i as f64 * 0.005);
-            for j in 0..PIPER_ARM_JOINTS {
-                let limit = velocity_max_rad_s[j] * fraction;
-                if limit > 0.0 {
-                    worst = worst.max(qd[j].abs() / limit);
-                }
-            }
-        }
-        self.time_scale = worst.max(1.0);
-        self.time_scale
+        Ok(Self { sample, duration_s })
     }
 }
 
@@ -209,7 +178,7 @@ where
     }
 
     fn duration_s(&self) -> f64 {
-        self.duration_s * self.time_scale
+        self.duration_s
     }
 
     fn next_chunk(
@@ -223,10 +192,9 @@ where
         let mut chunk =
             ArmChunk::new(stamp, step).map_err(|e| MissionError::Plan(e.to_string()))?;
         for i in 0..CHUNK_LEN {
-            let t = (t_s + i as f64 * step.as_secs_f64()) / self.time_scale;
-            let (q, qd) = (self.sample)(t);
+            let (q, qd) = (self.sample)(t_s + i as f64 * step.as_secs_f64());
             chunk
-                .push(tonav_core::ActionVelocity::new(q, qd / self.time_scale))
+                .push(tonav_core::ActionVelocity::new(q, qd))
                 .map_err(|e| MissionError::Plan(e.to_string()))?;
         }
         Ok(Some(chunk))

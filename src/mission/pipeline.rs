@@ -1178,31 +1178,29 @@ mod tests {
     }
 
     #[test]
-    fn demonstrator_is_slowed_to_the_velocity_limit_and_chunks_follow_it() {
-        // q(t) = 4 t rad on joint 1 for 1 s: 4 rad/s, above a 3 rad/s limit.
+    fn demonstrator_chunks_sample_its_trajectory_at_the_chunk_step() {
+        // q(t) = 2 t rad, qd = 2 rad/s on joint 1 for 1 s.
         let sample = |t: f64| {
             let t = t.clamp(0.0, 1.0);
             let mut q = JointVector::zeros();
             let mut qd = JointVector::zeros();
-            q[0] = 4.0 * t;
-            qd[0] = if t < 1.0 { 4.0 } else { 0.0 };
+            q[0] = 2.0 * t;
+            qd[0] = if t < 1.0 { 2.0 } else { 0.0 };
             (q, qd)
         };
         let mut source = super::super::DemonstratorSource::new(sample, 1.0).unwrap();
-        let slow = source.limit_velocity(&JointVector::repeat(3.0), 0.9);
-        assert!((slow - 4.0 / 2.7).abs() < 1e-9, "{slow}");
-        assert!((source.duration_s() - slow).abs() < 1e-9);
+        assert_eq!(source.duration_s(), 1.0);
         let state = tonav_core::JointState::at_rest(Timestamp::ZERO, JointVector::zeros());
         let chunk = source
-            .next_chunk(Timestamp::ZERO, 0.0, &state, None)
+            .next_chunk(Timestamp::ZERO, 0.25, &state, None)
             .unwrap()
             .unwrap();
         assert_eq!(chunk.len(), CHUNK_LEN);
-        for s in chunk.as_slice() {
-            assert!(s.velocity_rad_s[0] <= 2.7 + 1e-9);
+        for (i, s) in chunk.as_slice().iter().enumerate() {
+            let t = 0.25 + i as f64 / 30.0;
+            let want = if t < 1.0 { 2.0 } else { 0.0 };
+            assert!((s.position_rad[0] - 2.0 * t.min(1.0)).abs() < 1e-6, "{i}");
+            assert!((s.velocity_rad_s[0] - want).abs() < 1e-6, "{i}");
         }
-        let last = chunk.as_slice()[CHUNK_LEN - 1];
-        let t = (CHUNK_LEN - 1) as f64 / 30.0;
-        assert!((last.position_rad[0] - 4.0 * t / slow).abs() < 1e-6);
     }
 }

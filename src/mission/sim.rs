@@ -25,7 +25,7 @@ use super::report::{MissionReport, PlannerKind, Stage};
 use super::{MissionConfig, MissionError};
 
 /// Demonstrations are slowed down to stay below this fraction of the joint velocity
-/// limits (see [`DemonstratorSource::limit_velocity`]); the same share as the
+/// limits (see [`demonstrator`]); the same share as the
 /// randomised expert's ([`tonav_sim::expert::EXPERT_VELOCITY_FRACTION`]).
 pub const DEMO_VELOCITY_FRACTION: f64 = tonav_sim::expert::EXPERT_VELOCITY_FRACTION;
 
@@ -223,9 +223,9 @@ pub fn scenario_task(scenario: &Scenario, options: &SimRunOptions) -> MissionTas
     }
 }
 
-/// The scenario's demonstrator as a chunk source, slowed down to
-/// [`DEMO_VELOCITY_FRACTION`] of the joint velocity limits (said on `progress` when it
-/// is).
+/// The scenario's demonstrator as a chunk source, each segment that asks for more
+/// than [`DEMO_VELOCITY_FRACTION`] of the joint velocity limits played slower
+/// ([`JointTrajectory::within_velocity`]; said on `progress` when it is).
 ///
 /// # Errors
 /// [`MissionError::Config`] if the scenario's waypoints are not a trajectory.
@@ -233,30 +233,31 @@ pub fn demonstrator(
     scenario: &Scenario,
     progress: &mut dyn FnMut(Stage, &str),
 ) -> Result<impl ChunkSource + use<>, MissionError> {
-    let traj = JointTrajectory::from_manipulation(&scenario.manipulation)
+    let nominal = JointTrajectory::from_manipulation(&scenario.manipulation)
         .ok_or_else(|| MissionError::config("manipulation.waypoints", "not a trajectory"))?;
+    let traj = nominal.within_velocity(
+        tonav_core::JointLimits::piper().velocity_max_rad_s(),
+        DEMO_VELOCITY_FRACTION,
+    );
+    if traj.duration_s() > nominal.duration_s() {
+        progress(
+            Stage::Plan,
+            &format!(
+                "demonstration exceeds {:.0}% of the joint velocity limits: its fast segments slowed, {:.2} s instead of {:.2} s",
+                DEMO_VELOCITY_FRACTION * 100.0,
+                traj.duration_s(),
+                nominal.duration_s()
+            ),
+        );
+    }
     let duration = traj.duration_s();
-    let mut source = DemonstratorSource::new(
+    DemonstratorSource::new(
         move |t: f64| {
             let s = traj.sample(t);
             (s.q_rad, s.qd_rad_s)
         },
         duration,
-    )?;
-    let slow = source.limit_velocity(
-        tonav_core::JointLimits::piper().velocity_max_rad_s(),
-        DEMO_VELOCITY_FRACTION,
-    );
-    if slow > 1.0 {
-        progress(
-            Stage::Plan,
-            &format!(
-                "demonstration exceeds {:.0}% of the joint velocity limits: played {slow:.2}x slower",
-                DEMO_VELOCITY_FRACTION * 100.0
-            ),
-        );
-    }
-    Ok(source)
+    )
 }
 
 /// How long the scenario's demonstration plays, s (after the slow-down to the velocity

@@ -28,9 +28,9 @@
 //! [`LIMIT_BOUND_RAD`] of a joint limit (the drawer's and the lamp's reach with the elbow
 //! straight, the lid's approach with joint 5 at its limit): solved by IK, the arm at the
 //! edge of its workspace reached a moved target with its wrist, in a posture that
-//! changed from draw to draw. Where the plan asks for more than
-//! [`EXPERT_VELOCITY_FRACTION`] of the joint velocity limits, it is played uniformly
-//! slower.
+//! changed from draw to draw. Where a segment of the plan asks for more than
+//! [`EXPERT_VELOCITY_FRACTION`] of the joint velocity limits, that segment is played
+//! slower ([`JointTrajectory::within_velocity`]).
 //!
 //! # Randomisation
 //! [`randomize`] draws, from an episode seed (reproducibly), the object's pose offset
@@ -50,7 +50,7 @@ use super::scenario::{PlanarPose, Scenario, TaskKind, Waypoint};
 use super::trajectory::JointTrajectory;
 
 /// The share of the joint velocity limits the expert's trajectory keeps to (60 %): where
-/// its IK asks for more, the whole trajectory is played uniformly slower. A policy
+/// its IK asks for more, the segments that do are played slower. A policy
 /// trained on it then has room to overshoot before the chunk executor's velocity check
 /// (the limits themselves) refuses its chunks: a policy trained on a toilet-lid expert
 /// at 90 % of the limits had 59 % of its chunks refused for steps above them. The
@@ -382,16 +382,10 @@ impl ExpertPlanner {
         })?;
         // The IK of a moved object can ask for more than the scenario's timing allows;
         // a policy learned from a trajectory at the velocity limits overshoots them and
-        // the chunk executor refuses its chunks.
-        let slow = trajectory.slow_down_for(
-            tonav_core::JointLimits::piper().velocity_max_rad_s(),
-            EXPERT_VELOCITY_FRACTION,
-        );
-        Ok(if slow > 1.0 {
-            trajectory.time_scaled(slow)
-        } else {
-            trajectory
-        })
+        // the chunk executor refuses its chunks. Only the segments that ask for more are
+        // slowed: played uniformly slower, the lid's 0.5 s pause before its sweep grew
+        // to 0.9-1.8 s, as long as a chunk, and policies stalled in it.
+        Ok(trajectory.within_velocity(limits.velocity_max_rad_s(), EXPERT_VELOCITY_FRACTION))
     }
 }
 
@@ -801,16 +795,15 @@ mod tests {
                 )
                 .unwrap_or_else(|e| panic!("{name}: {e}"));
             // Where the scenario's timing is over EXPERT_VELOCITY_FRACTION of the
-            // limits (the toilet lid) the same path is played uniformly slower.
+            // limits (the toilet lid's sweep) those segments are played slower.
             let limits = tonav_core::JointLimits::piper();
             let within = traj.slow_down_for(limits.velocity_max_rad_s(), EXPERT_VELOCITY_FRACTION);
             assert!(within <= 1.0 + 1e-3, "{name}: {within}");
-            let nominal_s = s.manipulation.waypoints.last().map_or(0.0, |w| w.t_s);
-            let stretch = traj.duration_s() / nominal_s;
-            assert!(stretch >= 1.0, "{name}: {stretch}");
-            for w in &s.manipulation.waypoints {
+            assert_eq!(traj.waypoints().len(), s.manipulation.waypoints.len());
+            for (w, got) in s.manipulation.waypoints.iter().zip(traj.waypoints()) {
+                assert!(got.t_s >= w.t_s, "{name}: {} before {}", got.t_s, w.t_s);
                 let want = piper_forward_kinematics(&JointVector::from(w.q_rad))[6];
-                let got = piper_forward_kinematics(&traj.sample(w.t_s * stretch).q_rad)[6];
+                let got = piper_forward_kinematics(&JointVector::from(got.q_rad))[6];
                 let d = (want.translation.vector - got.translation.vector).norm();
                 assert!(d < 2e-3, "{name} t = {}: {d} m", w.t_s);
             }
@@ -829,16 +822,14 @@ mod tests {
             let planner = ExpertPlanner::new(&s).unwrap_or_else(|e| panic!("{name}: {e}"));
             let ranges = RandomizationRanges::for_task(&s);
             let nominal = &s.manipulation.waypoints;
-            let nominal_s = nominal.last().map_or(1.0, |w| w.t_s);
             let mut worst: f64 = 0.0;
             for seed in 0..40 {
                 let (drawn, p) = randomize(&s, seed, &ranges).unwrap_or_else(|e| panic!("{e}"));
                 let traj = planner
                     .trajectory_at_start(&drawn, &p.base_pose.to_pose3())
                     .unwrap_or_else(|e| panic!("{name} seed {seed}: {e}"));
-                let stretch = traj.duration_s() / nominal_s;
                 let change = |i: usize| {
-                    let q = traj.sample(nominal[i].t_s * stretch).q_rad;
+                    let q = traj.waypoints()[i].q_rad;
                     JointVector::<PIPER_ARM_JOINTS>::from(core::array::from_fn(|j| {
                         q[j] - nominal[i].q_rad[j]
                     }))
@@ -850,7 +841,7 @@ mod tests {
                     // The stand-off (joint 3 at its limit) moves as the press does, but
                     // for the joints the limits clamp.
                     let limits = tonav_core::JointLimits::piper();
-                    let q1 = traj.sample(nominal[1].t_s * stretch).q_rad;
+                    let q1 = traj.waypoints()[1].q_rad;
                     let (c1, c2) = (change(1), change(2));
                     for j in 0..PIPER_ARM_JOINTS {
                         let inside = q1[j] > limits.position_min_rad()[j]

@@ -71,6 +71,56 @@ impl JointTrajectory {
         worst
     }
 
+    /// The same path with each segment stretched by just as much as it needs so that no
+    /// joint's velocity exceeds `fraction` of `velocity_max_rad_s` (rad/s); segments
+    /// already within keep their duration, and so does a pause. Exact: a quintic
+    /// segment's peak speed is 1.875 times its mean. Unlike a uniform
+    /// [`JointTrajectory::time_scaled`] by [`JointTrajectory::slow_down_for`], one fast
+    /// segment does not slow the others, nor lengthen the pauses, whose length a policy
+    /// that sees only the present cannot tell.
+    ///
+    /// ```
+    /// use tonav_core::JointVector;
+    /// use tonav_sim::{JointTrajectory, Waypoint};
+    /// let w = |t_s: f64, q0: f64| Waypoint { t_s, q_rad: [q0, 0.0, 0.0, 0.0, 0.0, 0.0], gripper_m: 0.0 };
+    /// // A pause of 1 s, then 1 rad in 0.25 s: 7.5 rad/s at its peak.
+    /// let traj = JointTrajectory::new(vec![w(0.0, 0.0), w(1.0, 0.0), w(1.25, 1.0)]).unwrap();
+    /// let within = traj.within_velocity(&JointVector::repeat(3.0), 1.0);
+    /// assert_eq!(within.waypoints()[1].t_s, 1.0); // the pause is as long as it was
+    /// assert!((within.duration_s() - (1.0 + 0.625)).abs() < 1e-12); // 1.875 rad / 3 rad/s
+    /// ```
+    #[must_use]
+    pub fn within_velocity(
+        &self,
+        velocity_max_rad_s: &JointVector<PIPER_ARM_JOINTS>,
+        fraction: f64,
+    ) -> Self {
+        let mut waypoints = Vec::with_capacity(self.waypoints.len());
+        let mut t_s = 0.0;
+        for (i, w) in self.waypoints.iter().enumerate() {
+            if let Some(before) = i.checked_sub(1).map(|k| &self.waypoints[k]) {
+                let span = w.t_s - before.t_s;
+                let stretch = (0..PIPER_ARM_JOINTS)
+                    .filter_map(|j| {
+                        let limit = velocity_max_rad_s[j] * fraction;
+                        (limit > 0.0).then(|| 1.875 * (w.q_rad[j] - before.q_rad[j]).abs() / limit)
+                    })
+                    .fold(span, f64::max);
+                t_s += stretch;
+            } else {
+                t_s = w.t_s;
+            }
+            waypoints.push(Waypoint { t_s, ..w.clone() });
+        }
+        Self { waypoints }
+    }
+
+    /// The waypoints the trajectory passes through, at their times.
+    #[must_use]
+    pub fn waypoints(&self) -> &[Waypoint] {
+        &self.waypoints
+    }
+
     /// The same path with every waypoint time multiplied by `factor` (> 0): its
     /// velocities divided by `factor`.
     #[must_use]
@@ -166,5 +216,39 @@ mod tests {
         // Within the limits already: unchanged.
         let gentle = JointTrajectory::new(vec![waypoint(0.0, 0.0), waypoint(2.0, 1.0)]).unwrap();
         assert_eq!(gentle.slow_down_for(&limits, 0.9), 1.0);
+        assert_eq!(gentle.within_velocity(&limits, 0.9), gentle);
+    }
+
+    proptest::proptest! {
+        /// Per segment: the stretched path keeps to the share, goes through the same
+        /// waypoints in the same order, never shortens a segment and leaves one already
+        /// within as long as it was.
+        #[test]
+        fn a_segment_is_stretched_only_as_much_as_it_needs(
+            steps in proptest::collection::vec((0.05f64..2.0, -2.0f64..2.0), 1..8),
+            fraction in 0.2f64..1.0,
+        ) {
+            let mut points = vec![waypoint(0.0, 0.0)];
+            for (dt, dq) in &steps {
+                let last = points.last().unwrap();
+                points.push(waypoint(last.t_s + dt, last.q_rad[0] + dq));
+            }
+            let traj = JointTrajectory::new(points).unwrap();
+            let limits = JointVector::repeat(3.0);
+            let within = traj.within_velocity(&limits, fraction);
+            proptest::prop_assert!(within.slow_down_for(&limits, fraction) <= 1.0 + 1e-6);
+            for (k, pair) in traj.waypoints().windows(2).enumerate() {
+                let got = &within.waypoints()[k..k + 2];
+                proptest::prop_assert_eq!(got[1].q_rad, pair[1].q_rad);
+                let (span, stretched) = (pair[1].t_s - pair[0].t_s, got[1].t_s - got[0].t_s);
+                proptest::prop_assert!(stretched >= span - 1e-12);
+                let needed = 1.875 * (pair[1].q_rad[0] - pair[0].q_rad[0]).abs() / (3.0 * fraction);
+                if needed <= span {
+                    proptest::prop_assert!((stretched - span).abs() < 1e-9);
+                } else {
+                    proptest::prop_assert!((stretched - needed).abs() < 1e-9);
+                }
+            }
+        }
     }
 }
