@@ -145,14 +145,14 @@ pub fn task_frames(scenario: &Scenario, status: &TaskStatus) -> TaskFrames {
 
 /// The index of the first demonstration waypoint that pushes along the joint's motion
 /// (see the module docs): the drawer's push past closed (4th waypoint), the switch press
-/// (the lamp never moves before contact, so 1), the lid sweep (6th waypoint: the 5th
+/// (the lamp never moves before contact, so 1), the lid sweep (5th waypoint: the 4th
 /// lowers the tool behind the open lid, relative to the lid).
 #[must_use]
 pub fn contact_index(task: TaskKind) -> usize {
     match task {
         TaskKind::Drawer => 3,
         TaskKind::Lamp => 1,
-        TaskKind::ToiletLid => 5,
+        TaskKind::ToiletLid => 4,
     }
 }
 
