@@ -383,8 +383,8 @@ impl ExpertPlanner {
         // The IK of a moved object can ask for more than the scenario's timing allows;
         // a policy learned from a trajectory at the velocity limits overshoots them and
         // the chunk executor refuses its chunks. Only the segments that ask for more are
-        // slowed: played uniformly slower, the lid's 0.5 s pause before its sweep grew
-        // to 0.9-1.8 s, as long as a chunk, and policies stalled in it.
+        // slowed: played uniformly slower, a lid plan of 9 s took 17-33 s, its
+        // near-still stretches as long as a chunk.
         Ok(trajectory.within_velocity(limits.velocity_max_rad_s(), EXPERT_VELOCITY_FRACTION))
     }
 }
