@@ -18,12 +18,15 @@ from pathlib import Path
 
 POLICIES = {"act": "ACT", "act_velocity": "action-velocity"}
 MODES = {"coupled": "velocity-coupled", "position_only": "position-only"}
+TASK_ORDER = ("drawer", "lamp", "toilet-lid")
 
 
 def main() -> None:
     out = Path(sys.argv[1])
     rows = list(csv.DictReader((out / "table2.csv").open()))
-    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    # The paper's order, whatever order the cells were run in.
+    present = list(dict.fromkeys(r["task"] for r in rows))
+    tasks = [t for t in TASK_ORDER if t in present] + [t for t in present if t not in TASK_ORDER]
     evals = {}
     for r in rows:
         (report,) = json.loads((out / r["task"] / f"{r['policy']}-{r['demonstrations']}.eval.json").read_text())
