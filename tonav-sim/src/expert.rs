@@ -64,14 +64,14 @@ use super::{SimError, TaskStatus};
 pub enum ExpertError {
     /// The scenario's demonstration is too short for the task's contact index.
     #[error(
-        "the scenario's demonstration has {found} waypoints; the {task:?} expert needs at least {needed}"
+        "the scenario's demonstration makes {found} moves (waypoints that change the joints); the {task:?} expert needs at least {needed}"
     )]
     TooFewWaypoints {
         /// The task.
         task: TaskKind,
-        /// Waypoints in the scenario.
+        /// Moves in the scenario's demonstration (holds not counted).
         found: usize,
-        /// Waypoints needed.
+        /// Moves needed.
         needed: usize,
     },
     /// A waypoint is out of the arm's reach from the actual base pose.
@@ -143,10 +143,12 @@ pub fn task_frames(scenario: &Scenario, status: &TaskStatus) -> TaskFrames {
     }
 }
 
-/// The index of the first demonstration waypoint that pushes along the joint's motion
-/// (see the module docs): the drawer's push past closed (4th waypoint), the switch press
-/// (the lamp never moves before contact, so 1), the lid sweep (5th waypoint: the 4th
-/// lowers the tool behind the open lid, relative to the lid).
+/// The first demonstration waypoint that pushes along the joint's motion (see the module
+/// docs), counted in moves (a waypoint that repeats the one before, a hold, does not
+/// count): the drawer's push past closed (the 3rd move), the switch press (the lamp
+/// never moves before contact, so the 1st), the lid sweep (the 4th: the 3rd lowers the
+/// tool behind the open lid, relative to the lid). [`contact_waypoint`] finds it in a
+/// scenario's list.
 #[must_use]
 pub fn contact_index(task: TaskKind) -> usize {
     match task {
@@ -154,6 +156,38 @@ pub fn contact_index(task: TaskKind) -> usize {
         TaskKind::Lamp => 1,
         TaskKind::ToiletLid => 4,
     }
+}
+
+/// The index in `waypoints` of the task's [`contact_index`]-th move, holds skipped: the
+/// same waypoint whether or not the demonstration pauses on its way there (the toilet
+/// lid's scenario held still behind the lid for 0.5 s until this version). Also the
+/// number of moves in `waypoints` when it has fewer (`Err`).
+///
+/// ```
+/// use tonav_sim::Waypoint;
+/// use tonav_sim::expert::contact_waypoint;
+/// use tonav_sim::scenario::TaskKind;
+/// let w = |t_s: f64, q0: f64| Waypoint { t_s, q_rad: [q0, 0.0, 0.0, 0.0, 0.0, 0.0], gripper_m: 0.0 };
+/// let moves = [w(0.0, 0.0), w(1.0, 1.0), w(2.0, 2.0), w(3.0, 3.0), w(4.0, 4.0)];
+/// assert_eq!(contact_waypoint(TaskKind::ToiletLid, &moves), Ok(4));
+/// let paused = [w(0.0, 0.0), w(1.0, 1.0), w(2.0, 2.0), w(2.5, 2.0), w(3.0, 3.0), w(4.0, 4.0)];
+/// assert_eq!(contact_waypoint(TaskKind::ToiletLid, &paused), Ok(5));
+/// assert_eq!(contact_waypoint(TaskKind::ToiletLid, &paused[..4]), Err(2));
+/// ```
+///
+/// # Errors
+/// The number of moves, when there are fewer than [`contact_index`].
+pub fn contact_waypoint(task: TaskKind, waypoints: &[Waypoint]) -> Result<usize, usize> {
+    let mut moves = 0;
+    for (i, pair) in waypoints.windows(2).enumerate() {
+        if pair[1].q_rad != pair[0].q_rad {
+            moves += 1;
+            if moves == contact_index(task) {
+                return Ok(i + 1);
+            }
+        }
+    }
+    Err(moves)
 }
 
 /// The largest TCP position miss of a waypoint the expert accepts when a joint limit
@@ -180,8 +214,10 @@ fn arm_base(scenario: &Scenario, world_from_base: &Pose3) -> Pose3 {
 pub struct ExpertPlanner {
     task: TaskKind,
     waypoints: Vec<Waypoint>,
+    /// Index of the contact waypoint in `waypoints` ([`contact_waypoint`]).
+    contact: usize,
     /// TCP pose of each waypoint in its reference frame (the moving part's before the
-    /// contact index, the joint's from it on).
+    /// contact waypoint, the joint's from it on).
     tcp_in_frame: Vec<Pose3>,
     ik: IkConfig,
 }
@@ -191,19 +227,17 @@ impl ExpertPlanner {
     /// manipulation-ready pose with its object parameters, in the task frames.
     ///
     /// # Errors
-    /// [`ExpertError::TooFewWaypoints`] when the demonstration is shorter than the task's
-    /// contact index.
+    /// [`ExpertError::TooFewWaypoints`] when the demonstration has fewer moves than the
+    /// task's [`contact_index`].
     pub fn new(scenario: &Scenario) -> Result<Self, ExpertError> {
         let task = scenario.task.kind;
         let waypoints = scenario.manipulation.waypoints.clone();
-        let needed = contact_index(task) + 1;
-        if waypoints.len() < needed {
-            return Err(ExpertError::TooFewWaypoints {
+        let contact =
+            contact_waypoint(task, &waypoints).map_err(|moves| ExpertError::TooFewWaypoints {
                 task,
-                found: waypoints.len(),
-                needed,
-            });
-        }
+                found: moves,
+                needed: contact_index(task),
+            })?;
         let status = initial_status(scenario);
         let frames = task_frames(scenario, &status);
         let base = arm_base(scenario, &scenario.manipulation.ready_pose.to_pose3());
@@ -212,7 +246,7 @@ impl ExpertPlanner {
             .enumerate()
             .map(|(i, w)| {
                 let tcp = base * piper_forward_kinematics(&JointVector::from(w.q_rad))[6];
-                let frame = if i < contact_index(task) {
+                let frame = if i < contact {
                     frames.part
                 } else {
                     frames.joint
@@ -223,6 +257,7 @@ impl ExpertPlanner {
         Ok(Self {
             task,
             waypoints,
+            contact,
             tcp_in_frame,
             ik: IkConfig::default(),
         })
@@ -286,7 +321,7 @@ impl ExpertPlanner {
     /// (before the stand-off just ahead of contact) only shape the path, so they may
     /// miss by more.
     fn miss_accepted(&self, index: usize, position_m: f64, orientation_rad: f64) -> bool {
-        let via = index + 1 < contact_index(self.task);
+        let via = index + 1 < self.contact;
         let k = if via { VIA_MISS_FACTOR } else { 1.0 };
         position_m <= k * ACCEPTED_MISS_M && orientation_rad <= k * ACCEPTED_MISS_RAD
     }
@@ -337,7 +372,7 @@ impl ExpertPlanner {
                 solved.push(None);
                 continue;
             }
-            let frame = if i < contact_index(self.task) {
+            let frame = if i < self.contact {
                 frames.part
             } else {
                 frames.joint
@@ -857,6 +892,39 @@ mod tests {
                 "{name}: largest joint change from the scenario's over 40 draws {worst:.3} rad"
             );
             assert!(worst < 0.65, "{name}: {worst}");
+        }
+    }
+
+    /// A lid scenario written with the earlier layout, which held still behind the lid
+    /// for 0.5 s, gets the same plan as today's pause-free one, plus the hold: its
+    /// contact waypoint is found by moves, not by position in the list.
+    #[test]
+    fn a_lid_scenario_with_the_old_pause_plans_the_same_moves() {
+        let s = scenario("toilet_lid");
+        let mut paused = s.clone();
+        let w = &mut paused.manipulation.waypoints;
+        let hold = Waypoint {
+            t_s: w[2].t_s + 0.5,
+            ..w[2].clone()
+        };
+        for later in w.iter_mut().skip(3) {
+            later.t_s += 0.5;
+        }
+        w.insert(3, hold);
+        let ranges = RandomizationRanges::for_task(&s);
+        let plan = |s: &Scenario, seed: u64| {
+            let planner = ExpertPlanner::new(s).unwrap_or_else(|e| panic!("{e}"));
+            let (drawn, p) = randomize(s, seed, &ranges).unwrap_or_else(|e| panic!("{e}"));
+            planner
+                .trajectory_at_start(&drawn, &p.base_pose.to_pose3())
+                .unwrap_or_else(|e| panic!("{e}"))
+        };
+        for seed in 0..5 {
+            let (new, old) = (plan(&s, seed), plan(&paused, seed));
+            let mut old_q: Vec<_> = old.waypoints().iter().map(|w| w.q_rad).collect();
+            assert_eq!(old_q.remove(3), old_q[2], "seed {seed}: the hold");
+            let new_q: Vec<_> = new.waypoints().iter().map(|w| w.q_rad).collect();
+            assert_eq!(old_q, new_q, "seed {seed}");
         }
     }
 
