@@ -4,6 +4,10 @@ use tonav_core::{JointVector, PIPER_ARM_JOINTS};
 
 use super::scenario::{ManipulationConfig, Waypoint};
 
+/// A quintic smoothstep segment's peak speed over its mean speed (`30 s² (1 - s)²` at
+/// `s = 1/2`).
+const QUINTIC_PEAK_OVER_MEAN: f64 = 1.875;
+
 /// One sample of a joint trajectory.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrajectorySample {
@@ -103,7 +107,9 @@ impl JointTrajectory {
                 let stretch = (0..PIPER_ARM_JOINTS)
                     .filter_map(|j| {
                         let limit = velocity_max_rad_s[j] * fraction;
-                        (limit > 0.0).then(|| 1.875 * (w.q_rad[j] - before.q_rad[j]).abs() / limit)
+                        (limit > 0.0).then(|| {
+                            QUINTIC_PEAK_OVER_MEAN * (w.q_rad[j] - before.q_rad[j]).abs() / limit
+                        })
                     })
                     .fold(span, f64::max);
                 t_s += stretch;
